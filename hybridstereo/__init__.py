@@ -1,0 +1,36 @@
+"""hybridstereo: active event-based stereo (DAVIS346 pair + modulated IR dot projector).
+
+Shared layer: :class:`EventStream`, representations, geometry, metrics, viz, io.
+Classical track: :func:`sgm`, :func:`census_sgm`. Learned track: :mod:`hybridstereo.learned`.
+Simulator: :mod:`hybridstereo.sim`. Heavy areas (torch, OpenCV) import on first use.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from ._errors import EventFormatError, ShapeError
+from .events import DAVIS346_SIZE, EVENT_DTYPE, EventStream
+
+__version__ = "0.1.0"
+
+_SUBMODULES = (
+    "events", "representations", "geometry", "metrics", "viz", "io", "sim", "classical", "learned",
+    "synthetic",
+)
+# public function -> module that defines it (imported lazily: OpenCV/Numba/torch are slow to load)
+_LAZY_FUNCTIONS = {
+    "sgm": "hybridstereo.classical",
+    "census_sgm": "hybridstereo.classical",
+}
+
+__all__ = ["DAVIS346_SIZE", "EVENT_DTYPE", "EventFormatError", "EventStream", "ShapeError", "__version__",
+           *_SUBMODULES, *_LAZY_FUNCTIONS]
+
+
+def __getattr__(name: str):
+    if name in _SUBMODULES:
+        return importlib.import_module(f"hybridstereo.{name}")
+    if name in _LAZY_FUNCTIONS:
+        return getattr(importlib.import_module(_LAZY_FUNCTIONS[name]), name)
+    raise AttributeError(f"module 'hybridstereo' has no attribute {name!r}")

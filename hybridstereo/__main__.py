@@ -1,0 +1,5 @@
+import sys
+
+from hybridstereo.cli import main
+
+sys.exit(main())
