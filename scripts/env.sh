@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Create or reuse the project's virtual environment and install what it needs.
+# Sourced by scripts/demo.sh and scripts/test.sh; safe to run again (a stamp skips
+# reinstalling while pyproject.toml is unchanged).
+#   HYBRIDSTEREO_VENV   venv folder (default: <repo>/.venv)
+#   HYBRIDSTEREO_TORCH  torch requirement installed first (default: torch==2.13.0, the CPU
+#                       build on the project's machines; e.g. "torch" elsewhere)
+#   PYTHON              interpreter used to create the venv (default: python3)
+set -euo pipefail
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="${HYBRIDSTEREO_VENV:-$repo/.venv}"
+torch_spec="${HYBRIDSTEREO_TORCH:-torch==2.13.0}"
+if [ ! -x "$venv/bin/python" ]; then
+  echo "[setup] creating virtual environment $venv"
+  "${PYTHON:-python3}" -m venv "$venv"
+fi
+stamp="$venv/.hybridstereo-setup-stamp"
+want="$(cat "$repo/pyproject.toml" | sha256sum | cut -c1-16) $torch_spec"
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  echo "[setup] installing $torch_spec and hybridstereo[dev] into $venv"
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "$torch_spec"
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -e "$repo[dev]"
+  echo "$want" > "$stamp"
+fi
+export PATH="$venv/bin:$PATH"
+export MPLBACKEND=Agg
