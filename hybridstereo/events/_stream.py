@@ -33,12 +33,12 @@ def _as_integer_field(values, field: str, source: str | None) -> np.ndarray:
         if bad.any():
             i = _first_bad(bad)
             raise EventFormatError(
-                f"{_where(source)}field '{field}' has non-integral value {arr[i]!r} at index {i}; "
+                f"{_where(source)}field '{field}' has non-integral value {arr[i]} at index {i}; "
                 "pixel coordinates must be whole numbers"
             )
         if arr.size and np.abs(arr).max() >= 2**62:
             i = _first_bad(np.abs(arr) >= 2**62)
-            raise EventFormatError(f"{_where(source)}field '{field}' value {arr[i]!r} at index {i} does not fit int64")
+            raise EventFormatError(f"{_where(source)}field '{field}' value {arr[i]} at index {i} does not fit int64")
         return arr.astype(np.int64)
     raise EventFormatError(f"{_where(source)}field '{field}' has dtype {arr.dtype}, expected numbers")
 
@@ -58,11 +58,11 @@ def _convert_time(t, t_unit: str, t_offset_us: int, source: str | None) -> np.nd
         bad = ~np.isfinite(f)
         if bad.any():
             i = _first_bad(bad)
-            raise EventFormatError(f"{_where(source)}field 't' has non-finite value {arr[i]!r} at index {i}")
+            raise EventFormatError(f"{_where(source)}field 't' has non-finite value {arr[i]} at index {i}")
         scaled = f / 1_000.0 if t_unit == "ns" else f * _T_SCALE_TO_US[t_unit]
         if scaled.size and np.abs(scaled).max() >= 2**62:
             i = _first_bad(np.abs(scaled) >= 2**62)
-            raise EventFormatError(f"{_where(source)}field 't' value {arr[i]!r} at index {i} does not fit int64 µs")
+            raise EventFormatError(f"{_where(source)}field 't' value {arr[i]} at index {i} does not fit int64 µs")
         t_us = np.round(scaled).astype(np.int64)
     if t_offset_us:
         t_us = t_us + np.int64(t_offset_us)
