@@ -1,0 +1,18 @@
+"""Stereo geometry: calibration, event rectification, disparity ↔ depth (DESIGN §2)."""
+
+from ._calibration import StereoCalibration, canonical_distortion_model
+from ._depth import depth_to_disparity, disparity_to_depth
+from ._errors import CalibrationError
+from ._rectify import EventRectifier, forward_rectify_map, read_rectify_map_h5, write_rectify_map_h5
+
+__all__ = [
+    "CalibrationError",
+    "EventRectifier",
+    "StereoCalibration",
+    "canonical_distortion_model",
+    "depth_to_disparity",
+    "disparity_to_depth",
+    "forward_rectify_map",
+    "read_rectify_map_h5",
+    "write_rectify_map_h5",
+]

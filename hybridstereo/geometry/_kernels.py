@@ -1,0 +1,35 @@
+"""Numba kernels of geometry, each beside the plain NumPy reference the tests compare with."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def remap_events_kernel(x, y, t, p, table, width, out_x, out_y, out_t, out_p):  # pragma: no cover - compiled
+    """Apply a packed forward table to events, keeping order; returns the number kept.
+
+    ``table[y * width + x]`` is ``(ry << 16) | rx`` of the rectified pixel, or -1
+    when the raw pixel leaves the rectified image.
+    """
+    k = 0
+    for i in range(x.shape[0]):
+        j = table[np.int64(y[i]) * width + np.int64(x[i])]
+        if j >= 0:
+            out_x[k] = j & 0xFFFF
+            out_y[k] = j >> 16
+            out_t[k] = t[i]
+            out_p[k] = p[i]
+            k += 1
+    return k
+
+
+def remap_events_reference(events: np.ndarray, table: np.ndarray, width: int) -> np.ndarray:
+    """NumPy reference of :func:`remap_events_kernel`: returns the kept, remapped events (a new array)."""
+    j = table[events["y"].astype(np.int64) * width + events["x"].astype(np.int64)]
+    keep = j >= 0
+    out = events[keep].copy()
+    out["x"] = (j[keep] & 0xFFFF).astype(np.uint16)
+    out["y"] = (j[keep] >> 16).astype(np.uint16)
+    return out
