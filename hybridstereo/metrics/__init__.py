@@ -1,0 +1,5 @@
+"""Disparity and depth metrics: EPE, RMSE, D1-all, >N px, density, AbsRel (DESIGN §7)."""
+
+from ._disparity import DEFAULT_DEPTH_RANGES_M, METRIC_KEYS, evaluate, evaluate_depth
+
+__all__ = ["DEFAULT_DEPTH_RANGES_M", "METRIC_KEYS", "evaluate", "evaluate_depth"]
