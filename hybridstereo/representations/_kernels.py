@@ -1,0 +1,270 @@
+"""Numba kernels of the event representations.
+
+Every kernel works on the raw structured event array (``EVENT_DTYPE``, a
+13-byte record; reading the records directly is faster than copying the
+strided ``x``/``y``/``p`` fields first, see ``benchmarks/representations.py``)
+and on ``bounds``, an ``int64 [N, 2]`` array of ``[start, end)`` event indices,
+one row per output bin. Outputs are preallocated by the caller.
+
+Two drivers exist per accumulator:
+
+* ``*_bins``: ``prange`` over bins, each bin accumulated serially into its own
+  output slice (used when there are at least as many bins as threads, or one
+  thread);
+* ``*_chunks``: each bin split into ``chunks`` event ranges accumulated into
+  private buffers in parallel, then reduced (used for few, large bins).
+
+Both give identical results for integer-valued outputs; float sums (voxel grid)
+differ only by the rounding of the reduction order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+#: Stored in last-timestamp maps where a pixel had no event.
+NO_TIME = np.iinfo(np.int64).min
+
+_OPTS = dict(cache=True, nogil=True)
+
+
+# ----------------------------------------------------------------------------- counts
+@njit(**_OPTS)
+def _count_range(ev, i0, i1, dst):
+    """dst: float32 [2, H, W]; add 1 at (p, y, x) for events i0..i1."""
+    for i in range(i0, i1):
+        e = ev[i]
+        dst[e.p, e.y, e.x] += np.float32(1.0)
+
+
+@njit(parallel=True, **_OPTS)
+def count_bins(ev, bounds, out):
+    for b in prange(bounds.shape[0]):
+        _count_range(ev, bounds[b, 0], bounds[b, 1], out[b])
+
+
+@njit(parallel=True, **_OPTS)
+def count_chunks(ev, bounds, chunks, out):
+    nb = bounds.shape[0]
+    buf = np.zeros((nb * chunks,) + out.shape[1:], dtype=np.float32)
+    for task in prange(nb * chunks):
+        b = task // chunks
+        c = task % chunks
+        i0, i1 = bounds[b, 0], bounds[b, 1]
+        step = (i1 - i0 + chunks - 1) // chunks
+        a = min(i0 + c * step, i1)
+        _count_range(ev, a, min(a + step, i1), buf[task])
+    flat_out = out.reshape((nb, -1))
+    flat_buf = buf.reshape((nb, chunks, -1))
+    npx = flat_out.shape[1]
+    for b in range(nb):
+        for k in prange(npx):
+            s = np.float32(0.0)
+            for c in range(chunks):
+                s += flat_buf[b, c, k]
+            flat_out[b, k] = s
+
+
+# ----------------------------------------------------------------------------- presence
+@njit(**_OPTS)
+def _mark_range(ev, i0, i1, dst):
+    """dst: uint8 [2, H, W]; set 1 at (p, y, x) for events i0..i1."""
+    for i in range(i0, i1):
+        e = ev[i]
+        dst[e.p, e.y, e.x] = 1
+
+
+@njit(parallel=True, **_OPTS)
+def mark_bins(ev, bounds, out):
+    for b in prange(bounds.shape[0]):
+        _mark_range(ev, bounds[b, 0], bounds[b, 1], out[b])
+
+
+@njit(parallel=True, **_OPTS)
+def mark_chunks(ev, bounds, chunks, out):
+    nb = bounds.shape[0]
+    buf = np.zeros((nb * chunks,) + out.shape[1:], dtype=np.uint8)
+    for task in prange(nb * chunks):
+        b = task // chunks
+        c = task % chunks
+        i0, i1 = bounds[b, 0], bounds[b, 1]
+        step = (i1 - i0 + chunks - 1) // chunks
+        a = min(i0 + c * step, i1)
+        _mark_range(ev, a, min(a + step, i1), buf[task])
+    flat_out = out.reshape((nb, -1))
+    flat_buf = buf.reshape((nb, chunks, -1))
+    npx = flat_out.shape[1]
+    for b in range(nb):
+        for k in prange(npx):
+            m = np.uint8(0)
+            for c in range(chunks):
+                m |= flat_buf[b, c, k]
+            flat_out[b, k] = m
+
+
+@njit(parallel=True, **_OPTS)
+def paper_from_marks(marks, table, out):
+    """marks: uint8 [N, 2, H, W]; table: float32 [3 states, 3 channels]; out: float32 [N, 3, H, W].
+
+    State 0 = no event (white), 1 = ON only (red), 2 = any OFF (blue; OFF overwrites ON).
+    """
+    nb, _, h, w = marks.shape
+    for r in prange(nb * h):
+        b = r // h
+        y = r % h
+        for x in range(w):
+            state = 2 if marks[b, 0, y, x] else (1 if marks[b, 1, y, x] else 0)
+            for c in range(3):
+                out[b, c, y, x] = table[state, c]
+
+
+# ----------------------------------------------------------------------------- voxel grid
+@njit(**_OPTS)
+def _voxel_range(ev, i0, i1, start_us, window_us, signed, dst):
+    """dst: float64 [B, H, W]; bilinear-in-time accumulation of events i0..i1."""
+    nbins = dst.shape[0]
+    scale = np.float64(nbins - 1)
+    win = np.float64(window_us)
+    for i in range(i0, i1):
+        e = ev[i]
+        tn = scale * np.float64(e.t - start_us) / win
+        k = np.int64(tn)
+        frac = tn - np.float64(k)
+        v = 1.0 if (e.p == 1 or not signed) else -1.0
+        dst[k, e.y, e.x] += v * (1.0 - frac)
+        if k + 1 < nbins:
+            dst[k + 1, e.y, e.x] += v * frac
+
+
+@njit(parallel=True, **_OPTS)
+def voxel_bins(ev, bounds, starts_us, window_us, signed, out):
+    for b in prange(bounds.shape[0]):
+        acc = np.zeros(out.shape[1:], dtype=np.float64)
+        _voxel_range(ev, bounds[b, 0], bounds[b, 1], starts_us[b], window_us[b], signed, acc)
+        o = out[b].reshape(-1)
+        a = acc.reshape(-1)
+        for k in range(a.size):
+            o[k] = np.float32(a[k])
+
+
+@njit(parallel=True, **_OPTS)
+def voxel_chunks(ev, bounds, starts_us, window_us, signed, chunks, out):
+    nb = bounds.shape[0]
+    buf = np.zeros((nb * chunks,) + out.shape[1:], dtype=np.float64)
+    for task in prange(nb * chunks):
+        b = task // chunks
+        c = task % chunks
+        i0, i1 = bounds[b, 0], bounds[b, 1]
+        step = (i1 - i0 + chunks - 1) // chunks
+        a = min(i0 + c * step, i1)
+        _voxel_range(ev, a, min(a + step, i1), starts_us[b], window_us[b], signed, buf[task])
+    flat_out = out.reshape((nb, -1))
+    flat_buf = buf.reshape((nb, chunks, -1))
+    npx = flat_out.shape[1]
+    for b in range(nb):
+        for k in prange(npx):
+            s = 0.0
+            for c in range(chunks):
+                s += flat_buf[b, c, k]
+            flat_out[b, k] = np.float32(s)
+
+
+# ----------------------------------------------------------------------------- last timestamp
+@njit(**_OPTS)
+def _last_time_range(ev, i0, i1, dst):
+    """dst: int64 [2, H, W] filled with NO_TIME; latest t per (p, y, x) (events are time-sorted)."""
+    for i in range(i0, i1):
+        e = ev[i]
+        dst[e.p, e.y, e.x] = e.t
+
+
+@njit(parallel=True, **_OPTS)
+def last_time_bins(ev, bounds, out):
+    for b in prange(bounds.shape[0]):
+        _last_time_range(ev, bounds[b, 0], bounds[b, 1], out[b])
+
+
+@njit(parallel=True, **_OPTS)
+def last_time_chunks(ev, bounds, chunks, out):
+    nb = bounds.shape[0]
+    buf = np.full((nb * chunks,) + out.shape[1:], NO_TIME, dtype=np.int64)
+    for task in prange(nb * chunks):
+        b = task // chunks
+        c = task % chunks
+        i0, i1 = bounds[b, 0], bounds[b, 1]
+        step = (i1 - i0 + chunks - 1) // chunks
+        a = min(i0 + c * step, i1)
+        _last_time_range(ev, a, min(a + step, i1), buf[task])
+    flat_out = out.reshape((nb, -1))
+    flat_buf = buf.reshape((nb, chunks, -1))
+    npx = flat_out.shape[1]
+    for b in range(nb):
+        for k in prange(npx):
+            m = NO_TIME
+            for c in range(chunks):
+                m = max(m, flat_buf[b, c, k])
+            flat_out[b, k] = m
+
+
+@njit(parallel=True, **_OPTS)
+def decay_from_last_time(last, t_ref_us, tau_us, out):
+    """out[b] = exp(-(t_ref[b] - last[b]) / tau) where last != NO_TIME, else 0 (float32)."""
+    nb = last.shape[0]
+    flat_last = last.reshape((nb, -1))
+    flat_out = out.reshape((nb, -1))
+    npx = flat_last.shape[1]
+    for r in prange(nb * npx):
+        b = r // npx
+        k = r % npx
+        t = flat_last[b, k]
+        if t == NO_TIME:
+            flat_out[b, k] = np.float32(0.0)
+        else:
+            flat_out[b, k] = np.float32(np.exp(-np.float64(t_ref_us[b] - t) / tau_us))
+
+
+@njit(parallel=True, **_OPTS)
+def sae_from_last_time(last, out):
+    """out: float64, NaN where no event, else the timestamp in µs."""
+    nb = last.shape[0]
+    flat_last = last.reshape((nb, -1))
+    flat_out = out.reshape((nb, -1))
+    npx = flat_last.shape[1]
+    for r in prange(nb * npx):
+        b = r // npx
+        k = r % npx
+        t = flat_last[b, k]
+        flat_out[b, k] = np.nan if t == NO_TIME else np.float64(t)
+
+
+# ----------------------------------------------------------------------------- event stack
+@njit(parallel=True, **_OPTS)
+def event_stack_bins(ev, bounds, out):
+    """out: float32 [N, S, H, W], zero-filled.
+
+    Stack k of a bin with n events holds, per pixel, the polarity (+1 ON, -1 OFF)
+    of the newest event among the bin's last ceil(n / 2**k) events (0 if none).
+    That newest event is the pixel's newest event of the whole bin whenever its
+    rank (0 = newest event of the bin) is below ceil(n / 2**k), so one pass that
+    records each pixel's newest event index answers all stacks.
+    """
+    nb, nstacks, h, w = out.shape
+    for b in prange(nb):
+        i0, i1 = bounds[b, 0], bounds[b, 1]
+        n = i1 - i0
+        newest = np.full((h, w), -1, dtype=np.int64)
+        for i in range(i0, i1):
+            e = ev[i]
+            newest[e.y, e.x] = i
+        for y in range(h):
+            for x in range(w):
+                j = newest[y, x]
+                if j < 0:
+                    continue
+                rank = i1 - 1 - j
+                v = np.float32(1.0) if ev[j].p == 1 else np.float32(-1.0)
+                for k in range(nstacks):
+                    n_k = (n + (np.int64(1) << k) - 1) >> k
+                    if rank < n_k:
+                        out[b, k, y, x] = v
