@@ -1,0 +1,110 @@
+"""2-D cost aggregation, heads and soft-argmin regression of ActiveEventNet (DESIGN §6 steps 4–5).
+
+Widths derive from the number of 1/4-resolution disparities ``D' = max_disp / 4`` (48 for the
+paper's 192); nothing here is tied to 48.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ._blocks import BLOCKS, conv_bn
+
+
+class Hourglass(nn.Module):
+    """Encoder–decoder over ``[B, C, h, w]`` (h, w multiples of 4), expansion 2.
+
+    Encoder C→2C (stride 2), 2C→2C, 2C→4C (stride 2), 4C→4C; decoder ConvTranspose 4C→2C (+BN) plus
+    a block over the encoder's 2C stage, ReLU; ConvTranspose 2C→C (+BN) plus a block over the input, ReLU.
+    """
+
+    def __init__(self, channels: int, *, conv: str = "mobilenet"):
+        super().__init__()
+        v2 = BLOCKS[conv][0]
+        c = channels
+        self.encoder = nn.ModuleList([v2(c, 2 * c, stride=2, expansion=2), v2(2 * c, 2 * c, expansion=2),
+                                      v2(2 * c, 4 * c, stride=2, expansion=2), v2(4 * c, 4 * c, expansion=2)])
+        self.up = nn.ModuleList([
+            nn.Sequential(nn.ConvTranspose2d(a, b, 3, stride=2, padding=1, output_padding=1, bias=False),
+                          nn.BatchNorm2d(b))
+            for a, b in ((4 * c, 2 * c), (2 * c, c))])
+        self.redir = nn.ModuleList([v2(2 * c, 2 * c, expansion=2), v2(c, c, expansion=2)])
+
+    def forward(self, x):
+        e1 = self.encoder[0](x)
+        e2 = self.encoder[1](e1)
+        e4 = self.encoder[3](self.encoder[2](e2))
+        d2 = F.relu(self.up[0](e4) + self.redir[0](e2))
+        return F.relu(self.up[1](d2) + self.redir[1](x))
+
+
+class CostRefinement(nn.Module):
+    """dres0 (two blocks, each + ReLU) then dres1 (block + ReLU + block) with a residual: ``[B, D', h, w]``."""
+
+    def __init__(self, channels: int, *, conv: str = "mobilenet"):
+        super().__init__()
+        v2 = BLOCKS[conv][0]
+        c = channels
+        self.dres0 = nn.Sequential(v2(c, c, expansion=3), nn.ReLU(inplace=True),
+                                   v2(c, c, expansion=3), nn.ReLU(inplace=True))
+        self.dres1 = nn.Sequential(v2(c, c, expansion=3), nn.ReLU(inplace=True), v2(c, c, expansion=3))
+
+    def forward(self, volume):
+        cost0 = self.dres0(volume)
+        return self.dres1(cost0) + cost0
+
+
+def make_head(channels: int) -> nn.Sequential:
+    """Classifier of one stage: conv3×3 + BN + ReLU, conv3×3 (no bias): ``[B, D', h, w] → [B, D', h, w]``."""
+    return nn.Sequential(*conv_bn(channels, channels, 3), nn.ReLU(inplace=True),
+                         nn.Conv2d(channels, channels, 3, padding=1, bias=False))
+
+
+def linear_upsample_matrix(n_in: int, n_out: int) -> torch.Tensor:
+    """``[n_out, n_in]`` matrix of 1-D linear interpolation with ``align_corners=False`` (PyTorch's rule)."""
+    scale = n_in / n_out
+    src = ((torch.arange(n_out, dtype=torch.float64) + 0.5) * scale - 0.5).clamp(min=0.0)
+    i0 = src.floor().long().clamp(max=n_in - 1)
+    i1 = (i0 + 1).clamp(max=n_in - 1)
+    frac = src - i0
+    m = torch.zeros(n_out, n_in, dtype=torch.float64)
+    m[torch.arange(n_out), i0] += 1.0 - frac
+    m[torch.arange(n_out), i1] += frac
+    return m.float()
+
+
+def upsample_cost(cost: torch.Tensor, matrix: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Trilinear upsampling of ``[B, D', h, w]`` to ``[B, max_disp, H, W]``, done separably.
+
+    Linear along disparity (``matrix``, ``[max_disp, D']``) at low resolution, then bilinear in space.
+    Equal to ``F.interpolate(cost[:, None], (max_disp, H, W), mode="trilinear")`` up to float rounding,
+    cheaper, and exportable without 5-D resize.
+    """
+    up_d = torch.einsum("kd,bdhw->bkhw", matrix.to(cost.dtype), cost)
+    return F.interpolate(up_d, size=size, mode="bilinear", align_corners=False)
+
+
+def soft_argmin(cost: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Disparity ``Σ_d d·softmax(cost)_d`` and the peak probability, both ``[B, H, W]``, from ``[B, D, H, W]``."""
+    prob = F.softmax(cost, dim=1)
+    d = torch.arange(cost.shape[1], dtype=prob.dtype, device=prob.device).reshape(1, -1, 1, 1)
+    return (prob * d).sum(dim=1), prob.amax(dim=1)
+
+
+class Heads(nn.Module):
+    """The four stage classifiers (on cost0, hg1, hg2, hg3) and their soft-argmin regression."""
+
+    num_stages = 4
+
+    def __init__(self, channels: int, max_disp: int):
+        super().__init__()
+        self.max_disp = max_disp
+        self.classifiers = nn.ModuleList([make_head(channels) for _ in range(self.num_stages)])
+        self.register_buffer("upsample", linear_upsample_matrix(channels, max_disp), persistent=False)
+
+    def stage(self, index: int, cost: torch.Tensor, size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Disparity and peak probability ``[B, H, W]`` of stage ``index`` from its cost ``[B, D', h, w]``."""
+        logits = upsample_cost(self.classifiers[index](cost), self.upsample, size)
+        return soft_argmin(logits)

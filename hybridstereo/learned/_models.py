@@ -1,0 +1,203 @@
+"""ActiveEventNet and ActiveEventNet+ (DESIGN §6), assembled from the parts in this package.
+
+Both take the input representation as the network sees it (e.g. the ImageNet-normalised event image
+of :func:`hybridstereo.representations.paper_image`): normalisation is the caller's explicit step,
+never done inside ``forward``. ``forward`` returns the last stage's disparity ``[B, H, W]`` (float,
+pixels at full resolution) whatever the train/eval mode; ``stages="all"`` returns the four stage
+disparities the training loss needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+import torch
+from torch import nn
+
+from .._errors import ShapeError
+from ._aggregation import CostRefinement, Heads, Hourglass
+from ._cost_volume import CostVolume
+from ._errors import ModelSettingsError
+from ._features import FeatureNet
+from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
+from ._temporal import TemporalFusion
+
+STAGES = ("last", "all")
+
+
+def _settings(cls, settings, kwargs):
+    unknown = sorted(set(kwargs) - {f.name for f in fields(cls)})
+    if unknown:
+        raise ModelSettingsError(f"unknown setting(s) {unknown} for {cls.__name__}; fields: "
+                                 f"{[f.name for f in fields(cls)]}")
+    if settings is None:
+        return cls(**kwargs)
+    if not isinstance(settings, cls):
+        raise ModelSettingsError(f"settings must be a {cls.__name__}, got {type(settings).__name__}")
+    return replace(settings, **kwargs) if kwargs else settings
+
+
+def _check_pair(left, right, settings, *, temporal: bool):
+    rank = 5 if temporal else 4
+    layout = "[B, T, C, H, W]" if temporal else "[B, C, H, W]"
+    for name, x in (("left", left), ("right", right)):
+        if not isinstance(x, torch.Tensor):
+            raise ShapeError(f"{name}: expected a torch.Tensor {layout}, found {type(x).__name__}")
+        if x.ndim != rank:
+            raise ShapeError(f"{name}: expected {layout}, found shape {tuple(x.shape)}")
+        if x.shape[-3] != settings.in_channels:
+            raise ShapeError(f"{name}: expected C = in_channels = {settings.in_channels}, found shape {tuple(x.shape)}")
+        if not x.is_floating_point():
+            raise ShapeError(f"{name}: expected a floating-point tensor, found dtype {x.dtype}")
+    if left.shape != right.shape:
+        raise ShapeError(f"left and right must have the same shape, found {tuple(left.shape)} and {tuple(right.shape)}")
+    height, width = left.shape[-2:]
+    if height % 16 or width % 16:
+        raise ShapeError(f"left: H and W must be multiples of 16 (pad the input), found {height}x{width}")
+    if width // 4 < settings.num_disp:
+        raise ShapeError(f"left: W/4 = {width // 4} must be >= max_disp/4 = {settings.num_disp}")
+
+
+def _check_stages(stages):
+    if stages not in STAGES:
+        raise ModelSettingsError(f"stages must be one of {STAGES}, got {stages!r}")
+
+
+class _Backbone(nn.Module):
+    """Parts shared by both networks: features, cost volume, dres0/dres1, three hourglasses, four heads."""
+
+    def __init__(self, settings: ActiveEventNetSettings):
+        super().__init__()
+        self.settings = settings
+        c = settings.num_disp
+        self.features = FeatureNet(in_channels=settings.in_channels, conv=settings.conv)
+        self.cost_volume = CostVolume(c, kind=settings.cost_volume, reference_loop=settings.reference_loop,
+                                      disparity_chunk=settings.disparity_chunk)
+        self.refine = CostRefinement(c, conv=settings.conv)
+        self.hourglasses = nn.ModuleList([Hourglass(c, conv=settings.conv) for _ in range(3)])
+        self.heads = Heads(c, settings.max_disp)
+
+    def matching_cost(self, left, right):
+        """Refined cost ``cost0`` ``[N, D', H/4, W/4]`` of one bin pair ``[N, C, H, W]``."""
+        return self.refine(self.cost_volume(self.features(left), self.features(right)))
+
+    def _regress(self, stage_costs, size, stages):
+        if stages == "last":
+            return self.heads.stage(Heads.num_stages - 1, stage_costs[-1], size)[0]
+        return [self.heads.stage(i, cost, size)[0] for i, cost in enumerate(stage_costs)]
+
+
+class ActiveEventNet(_Backbone):
+    """ActiveEventNet: MobileNet features, gated cost volume, 2-D hourglass aggregation, soft-argmin.
+
+    Parameters
+    ----------
+    settings : ActiveEventNetSettings, optional
+    **kwargs
+        Fields of :class:`ActiveEventNetSettings` (override those of ``settings``), e.g.
+        ``ActiveEventNet(cost_volume="dynamic", reference_loop=False, max_disp=192)``.
+
+    The constructor allocates randomly initialised weights and touches no file; load weights with
+    :func:`hybridstereo.learned.load_weights`.
+    """
+
+    def __init__(self, settings: ActiveEventNetSettings | None = None, **kwargs):
+        super().__init__(_settings(ActiveEventNetSettings, settings, kwargs))
+
+    def stage_costs(self, left, right):
+        """The four 1/4-resolution stage costs (cost0, hg1, hg2, hg3), each ``[B, D', H/4, W/4]``."""
+        costs = [self.matching_cost(left, right)]
+        for hourglass in self.hourglasses:
+            costs.append(hourglass(costs[-1]))
+        return costs
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor, *, stages: str = "last"):
+        """Disparity of the left view.
+
+        Parameters
+        ----------
+        left, right : Tensor, shape (B, C, H, W)
+            Input representations; H and W multiples of 16, W/4 >= max_disp/4.
+        stages : {"last", "all"}
+            ``"last"``: the final stage only; ``"all"``: the four stages (for the loss).
+
+        Returns
+        -------
+        disparity : Tensor, shape (B, H, W), or a list of 4 of them
+        """
+        _check_pair(left, right, self.settings, temporal=False)
+        _check_stages(stages)
+        costs = self.stage_costs(left, right) if stages == "all" else self._last_costs(left, right)
+        return self._regress(costs, left.shape[-2:], stages)
+
+    def _last_costs(self, left, right):
+        x = self.matching_cost(left, right)
+        for hourglass in self.hourglasses:
+            x = hourglass(x)
+        return [x]
+
+    def disparity_and_confidence(self, left: torch.Tensor, right: torch.Tensor):
+        """Last-stage disparity and its peak softmax probability (a confidence in (0, 1]), both ``[B, H, W]``."""
+        _check_pair(left, right, self.settings, temporal=False)
+        return self.heads.stage(Heads.num_stages - 1, self._last_costs(left, right)[0], left.shape[-2:])
+
+
+class ActiveEventNetPlus(_Backbone):
+    """ActiveEventNet+: per-bin front end (features … hourglass 1), temporal fusion, hourglasses 2–3.
+
+    Parameters
+    ----------
+    settings : ActiveEventNetPlusSettings, optional
+    **kwargs
+        Fields of :class:`ActiveEventNetPlusSettings`, e.g. ``temporal_cell="etc"``, ``num_bins=3``,
+        ``bidirectional=False``, ``window="causal"``.
+
+    Stage costs: stage 0 is the reference bin's ``cost0``, stage 1 the fused volume, stages 2 and 3 the
+    outputs of hourglasses 2 and 3. With a causal window any ``1 <= T`` bins are accepted (the
+    streaming predictor starts with fewer); a centred window needs exactly ``num_bins``.
+    """
+
+    def __init__(self, settings: ActiveEventNetPlusSettings | None = None, **kwargs):
+        super().__init__(_settings(ActiveEventNetPlusSettings, settings, kwargs))
+        s = self.settings
+        self.temporal = TemporalFusion(s.num_disp, s.hidden, cell=s.temporal_cell, bidirectional=s.bidirectional)
+
+    def encode_bins(self, left: torch.Tensor, right: torch.Tensor):
+        """Per-bin front end of ``[N, C, H, W]`` pairs: ``(cost0, hg1)``, each ``[N, D', H/4, W/4]``."""
+        cost0 = self.matching_cost(left, right)
+        return cost0, self.hourglasses[0](cost0)
+
+    def decode(self, sequence: torch.Tensor, size, *, reference_cost0: torch.Tensor | None = None,
+               stages: str = "last"):
+        """Fuse the per-bin hourglass-1 outputs ``[B, T, D', h, w]`` and regress (see :meth:`forward`).
+
+        ``reference_cost0`` (the reference bin's ``cost0``) is needed only for ``stages="all"``.
+        """
+        fused = self.temporal(sequence)
+        x2 = self.hourglasses[1](fused)
+        x3 = self.hourglasses[2](x2)
+        costs = [reference_cost0, fused, x2, x3] if stages == "all" else [x3]
+        return self._regress(costs, size, stages)
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor, *, stages: str = "last"):
+        """Disparity of the left view at the reference bin.
+
+        Parameters
+        ----------
+        left, right : Tensor, shape (B, T, C, H, W)
+            T time bins, oldest first.
+        stages : {"last", "all"}
+
+        Returns
+        -------
+        disparity : Tensor, shape (B, H, W), or a list of 4 of them
+        """
+        _check_pair(left, right, self.settings, temporal=True)
+        _check_stages(stages)
+        b, t = left.shape[:2]
+        if self.settings.window == "centred" and t != self.settings.num_bins:
+            raise ShapeError(f"left: a centred window needs T = num_bins = {self.settings.num_bins}, found T = {t}")
+        cost0, hg1 = self.encode_bins(left.flatten(0, 1), right.flatten(0, 1))
+        ref = self.settings.reference_bin if self.settings.window == "centred" else t - 1
+        reference = cost0.unflatten(0, (b, t))[:, ref]
+        return self.decode(hg1.unflatten(0, (b, t)), left.shape[-2:], reference_cost0=reference, stages=stages)

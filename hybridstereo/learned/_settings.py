@@ -1,0 +1,119 @@
+"""Settings of the networks (frozen dataclasses, validated on construction)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ._cost_volume import COST_VOLUMES
+from ._errors import ModelSettingsError
+
+CONV_TYPES = ("mobilenet", "standard")
+TEMPORAL_CELLS = ("etc", "etc_two_gate", "convgru", "convlstm")
+WINDOWS = ("causal", "centred")
+
+
+def _choice(name, value, allowed):
+    if value not in allowed:
+        raise ModelSettingsError(f"{name} must be one of {allowed}, got {value!r}")
+
+
+def _positive_int(name, value, *, minimum=1):
+    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+        raise ModelSettingsError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class ActiveEventNetSettings:
+    """Settings of :class:`ActiveEventNet`.
+
+    Attributes
+    ----------
+    max_disp : int
+        Disparity range in pixels (``0 … max_disp − 1``); a multiple of 4. The network works on
+        ``D' = max_disp / 4`` disparities at 1/4 resolution and all aggregation widths equal ``D'``.
+        The paper uses 192; for the DAVIS346 rig (f·B ≈ 20 px·m) 96 covers every depth beyond 0.21 m.
+    cost_volume : str
+        ``"dynamic"`` (paper), ``"attention"``, ``"concat"`` or ``"correlation"`` (see ``_cost_volume``).
+    reference_loop : bool
+        Build the cost volume with the reference per-disparity loop (slow; for checks).
+    conv : str
+        ``"mobilenet"`` (paper) or ``"standard"`` dense convolutions (MobileNet ablation).
+    in_channels : int
+        Channels of the input representation (3 for the paper's event image, 2 for ON/OFF counts,
+        the bin count for a voxel grid, ...).
+    disparity_chunk : int
+        Disparities the batched cost volume processes together (0 = all); lowers peak memory.
+    """
+
+    max_disp: int = 192
+    cost_volume: str = "dynamic"
+    reference_loop: bool = False
+    conv: str = "mobilenet"
+    in_channels: int = 3
+    disparity_chunk: int = 0
+
+    def __post_init__(self):
+        _positive_int("max_disp", self.max_disp, minimum=4)
+        if self.max_disp % 4:
+            raise ModelSettingsError(f"max_disp must be a multiple of 4, got {self.max_disp}")
+        _choice("cost_volume", self.cost_volume, COST_VOLUMES)
+        _choice("conv", self.conv, CONV_TYPES)
+        if not isinstance(self.reference_loop, bool):
+            raise ModelSettingsError(f"reference_loop must be a bool, got {self.reference_loop!r}")
+        _positive_int("in_channels", self.in_channels)
+        _positive_int("disparity_chunk", self.disparity_chunk, minimum=0)
+
+    @property
+    def num_disp(self) -> int:
+        """D' = max_disp / 4, the 1/4-resolution disparity count (= the aggregation width)."""
+        return self.max_disp // 4
+
+
+@dataclass(frozen=True)
+class ActiveEventNetPlusSettings(ActiveEventNetSettings):
+    """Settings of :class:`ActiveEventNetPlus` (all of :class:`ActiveEventNetSettings` plus the temporal part).
+
+    Attributes
+    ----------
+    temporal_cell : str
+        ``"etc"`` (paper: one unified gate, no reset), ``"etc_two_gate"`` (public code: update and
+        reset gates), ``"convgru"`` or ``"convlstm"`` (3×3 recurrent convolutions, ablation).
+    num_bins : int
+        T, time bins per prediction (paper: 3).
+    bidirectional : bool
+        Run the cell forward and backward over the bins (shared weights) and project both final states,
+        as the public code does. Needs the whole window, so it suits the centred window.
+    window : str
+        ``"causal"``: the T bins ending at the label time, the last is the reference bin (default).
+        ``"centred"``: the public code's window, the middle bin is the reference (needs future bins).
+    hidden_channels : int or None
+        Hidden width of the cell; None derives ``⌊0.95 · D'/2⌋`` (22 for max_disp 192, as the public code).
+    """
+
+    temporal_cell: str = "etc"
+    num_bins: int = 3
+    bidirectional: bool = False
+    window: str = "causal"
+    hidden_channels: int | None = None
+
+    def __post_init__(self):
+        super().__post_init__()
+        _choice("temporal_cell", self.temporal_cell, TEMPORAL_CELLS)
+        _positive_int("num_bins", self.num_bins)
+        _choice("window", self.window, WINDOWS)
+        if not isinstance(self.bidirectional, bool):
+            raise ModelSettingsError(f"bidirectional must be a bool, got {self.bidirectional!r}")
+        if self.hidden_channels is not None:
+            _positive_int("hidden_channels", self.hidden_channels)
+        if self.hidden < 1:
+            raise ModelSettingsError(f"max_disp {self.max_disp} gives a hidden width < 1; pass hidden_channels")
+
+    @property
+    def hidden(self) -> int:
+        """Hidden width of the temporal cell."""
+        return self.hidden_channels if self.hidden_channels is not None else int(0.95 * (self.num_disp / 2))
+
+    @property
+    def reference_bin(self) -> int:
+        """Index of the bin the label belongs to: the last (causal) or the middle (centred)."""
+        return self.num_bins - 1 if self.window == "causal" else self.num_bins // 2
