@@ -1,0 +1,8 @@
+"""Evaluation: run disparity methods over a dataset with one protocol and write tables."""
+
+from ._datasets import find_sequences
+from ._runner import EvalSettings, Method, average_frames, evaluate_sequence, label_period_us, run_evaluation
+from ._tables import CSV_COLUMNS, SCENARIO_KEYS, markdown_report, write_reports
+
+__all__ = ["CSV_COLUMNS", "SCENARIO_KEYS", "EvalSettings", "Method", "average_frames", "evaluate_sequence",
+           "find_sequences", "label_period_us", "markdown_report", "run_evaluation", "write_reports"]
