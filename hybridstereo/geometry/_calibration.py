@@ -159,7 +159,9 @@ class StereoCalibration:
     Q: np.ndarray | None = None
 
     def __post_init__(self):
-        setf = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 - frozen dataclass set-up
+        def setf(name, value):  # fields are normalised once here; the instance stays frozen afterwards
+            object.__setattr__(self, name, value)
+
         for name in ("width", "height"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 0 < int(v) <= 65535:
@@ -190,6 +192,11 @@ class StereoCalibration:
             Q = _matrix("Q", self.Q, (4, 4))
         else:
             R1, R2, P1, P2, Q = self._rectify()
+            if not all(np.all(np.isfinite(m)) for m in (R1, R2, P1, P2, Q)):
+                raise CalibrationError(
+                    "stereoRectify returned non-finite matrices; check K (principal point inside the image), "
+                    "R and T"
+                )
         if abs(P2[1, 3]) > 1e-9 * max(1.0, abs(P2[0, 3])) or abs(P2[2, 3]) > 1e-12:
             raise CalibrationError(
                 f"P2 = {P2.tolist()}: the rectified pair is not horizontal (vertical stereo is not supported)"

@@ -233,7 +233,7 @@ def _dv_json_cameras(data: dict, src: str) -> list[dict]:
                                                 source=f"{where}.distortionModel"),
             "res": _resolution(np.asarray(_get(c, "resolution", where), dtype=np.float64).astype(int),
                                f"{where}.resolution"),
-            "to_c0": tr.reshape(4, 4),
+            "from_c0": tr.reshape(4, 4),
         })
     return out
 
@@ -269,23 +269,17 @@ def _dv_xml_cameras(root: ET.Element, src: str) -> list[dict]:
         w, h = node.find("image_width"), node.find("image_height")
         if w is None or h is None:
             raise CalibrationError(f"{where}: missing field 'image_width'/'image_height'")
-        to_c0 = np.eye(4)
-        tnode = node.find("transformation_to_c0")
-        if tnode is not None:
-            to_c0 = _xml_matrix(tnode, f"{where}.transformation_to_c0")
         out.append({"key": node.tag, "name": node.tag, "position": "",
                     "K": _xml_matrix(cm, f"{where}.camera_matrix"),
                     "dist": _xml_matrix(dist_node, f"{where}.distortion_coefficients").ravel(),
-                    "model": model, "res": (int(w.text), int(h.text)), "to_c0": to_c0})
-    if len(out) == 2 and np.array_equal(out[1]["to_c0"], np.eye(4)):
-        # DV's stereo calibration XML stores the pair's R, T (right w.r.t. left) at the top level
+                    "model": model, "res": (int(w.text), int(h.text)), "from_c0": np.eye(4)})
+    if len(out) == 2:
+        # DV's stereo XML stores the pair's R, T (OpenCV stereoCalibrate: X_1 = R X_0 + T) at the top level
         rnode, tnode = root.find("R"), root.find("T")
-        if rnode is not None and tnode is not None:
-            R = _xml_matrix(rnode, f"{src}: R")
-            T = _xml_matrix(tnode, f"{src}: T").ravel()
-            right_from_left = np.eye(4)
-            right_from_left[:3, :3], right_from_left[:3, 3] = R, T
-            out[1]["to_c0"] = np.linalg.inv(right_from_left)
+        if rnode is None or tnode is None:
+            raise CalibrationError(f"{src}: a stereo calibration needs the top-level fields 'R' and 'T'")
+        out[1]["from_c0"][:3, :3] = _xml_matrix(rnode, f"{src}: R")
+        out[1]["from_c0"][:3, 3] = _xml_matrix(tnode, f"{src}: T").ravel()
     return out
 
 
@@ -295,11 +289,12 @@ def read_dv_calibration(path, *, left: str | None = None, right: str | None = No
 
     Accepted files: dv-processing's ``CalibrationSet`` JSON (``cameras.C0/C1`` with
     ``focalLength``, ``principalPoint``, ``distortionCoefficients``, ``distortionModel``,
-    ``resolution`` and ``transformationToC0``, the 4x4 row-major pose of the camera
-    in C0's frame, X_C0 = M · X_Ci), and DV's calibration-module XML (OpenCV
-    FileStorage: one node per camera with ``camera_matrix``, ``distortion_coefficients``,
-    ``image_width``, ``image_height``; optional ``transformation_to_c0`` per camera or
-    top-level ``R``, ``T``).
+    ``resolution`` and ``transformationToC0``, 4x4 row-major, which dv-processing
+    documents as the "transformation from camera zero to this camera",
+    X_Ci = M · X_C0, and uses that way in ``StereoGeometry``), and DV's stereo
+    calibration XML (OpenCV FileStorage: one node per camera with ``camera_matrix``,
+    ``distortion_coefficients``, ``image_width``, ``image_height``, the first being
+    the left camera, and top-level ``R``, ``T`` with X_right = R · X_left + T).
 
     ``left``/``right`` pick cameras by key (``"C0"``), name (``"DAVIS346_00000499"``)
     or position (``"left"``); by default the cameras whose position is left/right,
@@ -341,7 +336,7 @@ def read_dv_calibration(path, *, left: str | None = None, right: str | None = No
         raise CalibrationError(f"{src}: cameras {cl['key']} and {cr['key']} have different resolutions")
     if cl["model"] != cr["model"]:
         raise CalibrationError(f"{src}: cameras {cl['key']} and {cr['key']} use different distortion models")
-    right_from_left = np.linalg.inv(cr["to_c0"]) @ cl["to_c0"]
+    right_from_left = cr["from_c0"] @ np.linalg.inv(cl["from_c0"])
     width, height = cl["res"]
     try:
         return StereoCalibration(K_left=cl["K"], dist_left=cl["dist"], K_right=cr["K"], dist_right=cr["dist"],
