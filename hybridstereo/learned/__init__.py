@@ -1,15 +1,21 @@
 """The learned track: ActiveEventNet and ActiveEventNet+ (DESIGN §6) in PyTorch.
 
 Models take the network's input representation (``[B, C, H, W]``, or ``[B, T, C, H, W]`` for
-ActiveEventNet+) and return float disparity ``[B, H, W]`` in pixels.
+ActiveEventNet+) and return float disparity ``[B, H, W]`` in pixels; :func:`predict` wraps them for
+event streams or arrays and returns float32 NumPy. Weights are safetensors files
+(:func:`save_weights`, :func:`load_weights`).
 """
 
 from ._cost_volume import COST_VOLUMES, CostVolume
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._models import ActiveEventNet, ActiveEventNetPlus
+from ._predict import pad_for_network, predict
 from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
+from ._streaming import StreamingActiveEventNetPlus
+from ._weights import load_weights, save_weights, shipped_weights_path
 
 __all__ = [
     "COST_VOLUMES", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusSettings", "ActiveEventNetSettings",
-    "CostVolume", "MissingWeightsError", "ModelSettingsError", "WeightsError",
+    "CostVolume", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
+    "load_weights", "pad_for_network", "predict", "save_weights", "shipped_weights_path",
 ]

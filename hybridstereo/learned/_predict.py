@@ -1,0 +1,180 @@
+"""``predict``: disparity maps from event streams or ready network inputs, as float32 NumPy."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .._errors import ShapeError
+from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
+from ._models import ActiveEventNet, ActiveEventNetPlus
+from ._weights import MODELS, load_weights, shipped_weights_path
+
+PRECISIONS = ("fp32", "bf16")
+
+
+def _resolve_model(model, weights, max_disp):
+    if isinstance(model, (ActiveEventNet, ActiveEventNetPlus)):
+        net = load_weights(weights, model) if weights is not None else model
+    elif isinstance(model, str) and model in MODELS:
+        path = shipped_weights_path(model) if weights is None else weights
+        if weights is None and not path.is_file():
+            raise MissingWeightsError(
+                f"no shipped weights for {model!r} ({path} does not exist yet). Train them with "
+                f"`hybridstereo train --model {model} --data DATASET_DIR --out RUN_DIR` (see scripts/train_{model}.sh) "
+                f"and pass weights=RUN_DIR/best.safetensors, or copy that file to {path}")
+        net = load_weights(path)
+        if not isinstance(net, MODELS[model]):
+            raise WeightsError(f"{path}: holds {type(net).__name__} weights, model={model!r} was asked for")
+    else:
+        raise ModelSettingsError(f"model must be one of {sorted(MODELS)} or a network instance, got {model!r}")
+    if max_disp is not None and max_disp != net.settings.max_disp:
+        raise WeightsError(f"max_disp={max_disp} was asked for but the network has max_disp={net.settings.max_disp}")
+    return net
+
+
+def _default_window(times):
+    if times.size < 2:
+        raise ShapeError("window_us: required with a single time in times_us (the bin length in µs)")
+    return int(np.median(np.diff(np.sort(times))))
+
+
+def _stream_inputs(left, right, net, times_us, window_us):
+    from ..events import EventStream
+    from ..representations import paper_image
+
+    if not isinstance(right, EventStream):
+        raise ShapeError(f"right: expected an EventStream like left, found {type(right).__name__}")
+    if times_us is None:
+        raise ShapeError("times_us: required with event streams (the label times the bins end at, µs)")
+    if net.settings.in_channels != 3:
+        raise ShapeError(f"left: event streams are turned into the 3-channel paper image, but the network takes "
+                         f"{net.settings.in_channels} channels; pass ready input tensors instead")
+    times = np.atleast_1d(np.asarray(times_us, dtype=np.int64))
+    window = _default_window(times) if window_us is None else int(window_us)
+    if isinstance(net, ActiveEventNet):
+        ends = times[:, None]
+    else:
+        s = net.settings
+        offsets = np.arange(s.num_bins) - (s.num_bins - 1 if s.window == "causal" else s.reference_bin)
+        ends = times[:, None] + offsets[None, :] * window
+    images = [paper_image(stream, times_us=ends.ravel(), window_us=window) for stream in (left, right)]
+    shape = (times.size, *ends.shape[1:], *images[0].shape[1:])
+    batched = np.ndim(times_us) > 0
+    return [torch.from_numpy(im.reshape(shape).squeeze(1) if isinstance(net, ActiveEventNet) else im.reshape(shape))
+            for im in images], batched
+
+
+def _tensor_inputs(left, right, net):
+    rank = 4 if isinstance(net, ActiveEventNet) else 5
+    layout = "[B, C, H, W] or [C, H, W]" if rank == 4 else "[B, T, C, H, W] or [T, C, H, W]"
+    out = []
+    for name, x in (("left", left), ("right", right)):
+        t = torch.as_tensor(np.asarray(x) if not isinstance(x, torch.Tensor) else x)
+        if t.ndim not in (rank - 1, rank) or not t.is_floating_point():
+            raise ShapeError(f"{name}: expected a float array {layout}, found shape {tuple(t.shape)}, dtype {t.dtype}")
+        out.append(t.float())
+    if out[0].shape != out[1].shape:
+        raise ShapeError(f"left and right must have the same shape, found {tuple(out[0].shape)} and {tuple(out[1].shape)}")
+    batched = out[0].ndim == rank
+    return [t if batched else t.unsqueeze(0) for t in out], batched
+
+
+def pad_for_network(x: torch.Tensor, num_disp: int) -> tuple[torch.Tensor, int]:
+    """Zero-pad ``[..., H, W]`` on the top and the right to multiples of 16 (and W/4 ≥ num_disp).
+
+    Returns the padded tensor and the number of rows added on top (crop with ``[..., top:, :W]``).
+    """
+    height, width = x.shape[-2:]
+    new_h = 16 * math.ceil(height / 16)
+    new_w = max(16 * math.ceil(width / 16), 16 * math.ceil(4 * num_disp / 16))
+    top = new_h - height
+    return F.pad(x, (0, new_w - width, top, 0)), top
+
+
+def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "fp32", device="cpu",
+            times_us=None, window_us: int | None = None, max_disp: int | None = None,
+            return_confidence: bool = False, batch_size: int = 4):
+    """Disparity of the left view with ActiveEventNet or ActiveEventNet+.
+
+    Parameters
+    ----------
+    left, right : EventStream, or array/Tensor
+        Event streams (with ``times_us``), or the network input exactly as the network takes it:
+        ActiveEventNet ``[B, C, H, W]`` / ``[C, H, W]`` (e.g. the ImageNet-normalised 3-channel
+        event image of :func:`hybridstereo.representations.paper_image`); ActiveEventNet+
+        ``[B, T, C, H, W]`` / ``[T, C, H, W]``, bins oldest first. Any H, W: padding to multiples of
+        16 (zeros on the top and right, as the public code) and cropping back happen inside.
+    model : {"activeeventnet", "activeeventnet_plus"} or a network instance
+    weights : str or Path, optional
+        A safetensors file; None means the shipped weights of ``model`` (a network instance is then
+        used as it is).
+    precision : {"fp32", "bf16"}
+        ``"bf16"``: autocast to bfloat16 (AMX on recent Intel CPUs) with channels-last memory.
+    device : str or torch.device
+    times_us : int or array of int, optional
+        Label times (µs) the bins end at (DESIGN §2); one map per entry. ActiveEventNet+ uses the
+        T bins ending at ``t, t − window_us, …`` (causal) or centred on ``t`` (``window="centred"``).
+    window_us : int, optional
+        Bin length in µs; default the median spacing of ``times_us``.
+    max_disp : int, optional
+        Checked against the network's setting (a mismatch raises :class:`WeightsError`).
+    return_confidence : bool
+        Also return the peak softmax probability of the last stage (ActiveEventNet only).
+    batch_size : int
+        Samples per forward pass.
+
+    Returns
+    -------
+    disparity : ndarray, shape (B, H, W) or (H, W), float32
+        ``(H, W)`` for an unbatched input or a scalar ``times_us``.
+    confidence : ndarray, same shape, float32
+        Only with ``return_confidence=True``.
+    """
+    if precision not in PRECISIONS:
+        raise ModelSettingsError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    from ..events import EventStream
+
+    net = _resolve_model(model, weights, max_disp)
+    if return_confidence and not isinstance(net, ActiveEventNet):
+        raise ModelSettingsError("return_confidence is offered for ActiveEventNet only")
+    if isinstance(left, EventStream):
+        (lx, rx), batched = _stream_inputs(left, right, net, times_us, window_us)
+    else:
+        if times_us is not None or window_us is not None:
+            raise ShapeError("times_us/window_us: only meaningful with event streams, not ready input tensors")
+        (lx, rx), batched = _tensor_inputs(left, right, net)
+    device = torch.device(device)
+    height, width = lx.shape[-2:]
+    was_training = net.training
+    net.eval().to(device)
+    autocast = (torch.autocast(device.type, dtype=torch.bfloat16) if precision == "bf16"
+                else contextlib.nullcontext())
+    disparities, confidences = [], []
+    try:
+        with torch.inference_mode(), autocast:
+            for i in range(0, lx.shape[0], batch_size):
+                pair = []
+                for x in (lx[i:i + batch_size], rx[i:i + batch_size]):
+                    padded, top = pad_for_network(x.to(device), net.settings.num_disp)
+                    if precision == "bf16" and padded.ndim == 4:
+                        padded = padded.contiguous(memory_format=torch.channels_last)
+                    pair.append(padded)
+                if isinstance(net, ActiveEventNet):
+                    disp, conf = net.disparity_and_confidence(*pair)
+                    confidences.append(conf[:, top:, :width].float().cpu())
+                else:
+                    disp = net(*pair)
+                disparities.append(disp[:, top:, :width].float().cpu())
+    finally:
+        net.train(was_training)
+    disparity = torch.cat(disparities).numpy().astype(np.float32, copy=False)
+    confidence = torch.cat(confidences).numpy().astype(np.float32, copy=False) if return_confidence else None
+    if not batched:
+        disparity = disparity[0]
+        confidence = confidence[0] if return_confidence else None
+    return (disparity, confidence) if return_confidence else disparity

@@ -1,0 +1,69 @@
+"""Causal streaming inference for ActiveEventNet+ (DESIGN §6).
+
+Each new bin pair costs one front-end pass (features … hourglass 1); the hourglass-1 outputs of the
+last T bins stay in a bounded deque, and only the per-pixel recurrence over them, hourglasses 2–3
+and the last head are rerun. The output is the windowed model's output on the same T bins.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import torch
+
+from .._errors import ShapeError
+from ._models import ActiveEventNetPlus, _check_pair
+from ._errors import ModelSettingsError
+
+
+class StreamingActiveEventNetPlus:
+    """Bin-by-bin predictor over an :class:`ActiveEventNetPlus`.
+
+    Parameters
+    ----------
+    model : ActiveEventNetPlus
+        Used as it is (put it in eval mode and on its device first); its ``settings.window`` decides
+        the window. Causal: the output of :meth:`push` belongs to the bin just pushed and uses the last
+        ``min(pushed, T)`` bins. Centred (the public code's evaluation window): the output belongs to
+        the middle bin of the last T and is ``None`` until T bins have arrived (``lag_bins`` behind).
+
+    Memory is bounded: at most T hourglass-1 volumes ``[B, D', H/4, W/4]`` are kept.
+    """
+
+    def __init__(self, model: ActiveEventNetPlus):
+        if not isinstance(model, ActiveEventNetPlus):
+            raise ModelSettingsError(f"model must be an ActiveEventNetPlus, got {type(model).__name__}")
+        self.model = model
+        self.num_bins = model.settings.num_bins
+        self.centred = model.settings.window == "centred"
+        self._cache: deque[torch.Tensor] = deque(maxlen=self.num_bins)
+        self._size: tuple[int, int] | None = None
+
+    @property
+    def lag_bins(self) -> int:
+        """How many bins the returned disparity lags behind the newest pushed bin."""
+        return self.num_bins - 1 - self.model.settings.reference_bin if self.centred else 0
+
+    @property
+    def cached_bins(self) -> int:
+        """Number of bins currently held (≤ T)."""
+        return len(self._cache)
+
+    def reset(self) -> None:
+        """Forget the cached bins (start of a new sequence)."""
+        self._cache.clear()
+        self._size = None
+
+    @torch.no_grad()
+    def push(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor | None:
+        """Add one bin pair ``[B, C, H, W]`` and return the disparity ``[B, H, W]`` (or None, see the class)."""
+        _check_pair(left, right, self.model.settings, temporal=False)
+        size = tuple(left.shape[-2:])
+        if self._size is not None and (size != self._size or left.shape[0] != self._cache[-1].shape[0]):
+            raise ShapeError(f"left: shape {tuple(left.shape)} differs from the cached bins; call reset() first")
+        _, hg1 = self.model.encode_bins(left, right)
+        self._cache.append(hg1)
+        self._size = size
+        if self.centred and len(self._cache) < self.num_bins:
+            return None
+        return self.model.decode(torch.stack(tuple(self._cache), dim=1), size)

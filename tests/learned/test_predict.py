@@ -1,0 +1,144 @@
+"""predict(): shapes, padding, event streams, weights files (safetensors only, typed errors)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hybridstereo import ShapeError
+from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, MissingWeightsError, ModelSettingsError,
+                                  WeightsError, load_weights, pad_for_network, predict, save_weights)
+from hybridstereo.learned import _weights
+from hybridstereo.synthetic import blinking_dot_pair
+
+from .conftest import randomise_batchnorm, small_pair
+
+
+@pytest.fixture(scope="module")
+def tiny_net():
+    torch.manual_seed(0)
+    return randomise_batchnorm(ActiveEventNet(max_disp=48)).eval()
+
+
+def test_predict_ready_tensors_shapes_and_dtype(tiny_net):
+    left, right = small_pair(batch=2)
+    out = predict(left, right, model=tiny_net)
+    assert out.shape == (2, 64, 128) and out.dtype == np.float32
+    with torch.no_grad():
+        assert np.allclose(out, tiny_net(left, right).numpy(), atol=1e-6)
+    single = predict(left[0].numpy(), right[0].numpy(), model=tiny_net)
+    assert single.shape == (64, 128) and np.allclose(single, out[0], atol=1e-6)
+
+
+def test_predict_pads_and_crops_back(tiny_net):
+    left, right = small_pair(height=60, width=120)
+    out, conf = predict(left, right, model=tiny_net, return_confidence=True)
+    assert out.shape == conf.shape == (1, 60, 120)
+    padded_l, top = pad_for_network(left, 12)
+    padded_r, _ = pad_for_network(right, 12)
+    assert top == 4 and padded_l.shape[-2:] == (64, 128)
+    with torch.no_grad():
+        expected = tiny_net(padded_l, padded_r)[:, top:, :120]
+    assert np.allclose(out, expected.numpy(), atol=1e-6)
+    assert torch.equal(left, small_pair(height=60, width=120)[0])  # caller's tensor unchanged
+
+
+def test_predict_bf16_is_close_to_fp32(tiny_net):
+    left, right = small_pair()
+    fp32 = predict(left, right, model=tiny_net)
+    bf16 = predict(left, right, model=tiny_net, precision="bf16")
+    assert bf16.dtype == np.float32
+    assert np.abs(bf16 - fp32).mean() < 1.0
+
+
+def test_predict_from_event_streams_matches_paper_image_input(tiny_net):
+    from hybridstereo.representations import paper_image
+
+    disparity = np.full((64, 128), 6.0, dtype=np.float32)
+    left, right, _ = blinking_dot_pair(disparity, duration_us=60_000, rng=0)
+    times = np.array([30_000, 60_000])
+    out = predict(left, right, model=tiny_net, times_us=times, window_us=30_000)
+    images = [torch.from_numpy(paper_image(s, times_us=times, window_us=30_000)) for s in (left, right)]
+    assert out.shape == (2, 64, 128)
+    assert np.allclose(out, predict(*images, model=tiny_net), atol=1e-6)
+    assert np.allclose(predict(left, right, model=tiny_net, times_us=times), out)  # window = spacing
+    assert predict(left, right, model=tiny_net, times_us=30_000, window_us=30_000).shape == (64, 128)
+    with pytest.raises(ShapeError, match="times_us"):
+        predict(left, right, model=tiny_net)
+
+
+def test_predict_plus_from_streams_uses_causal_bins():
+    from hybridstereo.representations import paper_image
+
+    torch.manual_seed(1)
+    net = randomise_batchnorm(ActiveEventNetPlus(max_disp=48, num_bins=2)).eval()
+    left, right, _ = blinking_dot_pair(np.full((32, 64), 4.0, np.float32), duration_us=60_000, rng=1)
+    out = predict(left, right, model=net, times_us=[40_000], window_us=20_000)
+    bins = [torch.from_numpy(paper_image(s, times_us=[20_000, 40_000], window_us=20_000))[None] for s in (left, right)]
+    assert out.shape == (1, 32, 64)
+    assert np.allclose(out, predict(*bins, model=net), atol=1e-6)
+
+
+def test_bad_arguments(tiny_net):
+    left, right = small_pair()
+    with pytest.raises(ModelSettingsError, match="precision"):
+        predict(left, right, model=tiny_net, precision="fp8")
+    with pytest.raises(ModelSettingsError, match="model"):
+        predict(left, right, model="psmnet")
+    with pytest.raises(ShapeError):
+        predict(left, right[..., :64], model=tiny_net)
+    with pytest.raises(ShapeError):
+        predict(left.long(), right.long(), model=tiny_net)
+    with pytest.raises(ShapeError, match="times_us"):
+        predict(left, right, model=tiny_net, times_us=[1])
+    with pytest.raises(WeightsError, match="max_disp"):
+        predict(left, right, model=tiny_net, max_disp=192)
+
+
+def test_missing_shipped_weights_says_how_to_train(monkeypatch, tmp_path):
+    monkeypatch.setattr(_weights, "WEIGHTS_DIR", tmp_path)
+    with pytest.raises(MissingWeightsError, match="hybridstereo train"):
+        predict(*small_pair(), model="activeeventnet")
+
+
+def test_weights_round_trip_and_shipped_lookup(tiny_net, tmp_path, monkeypatch):
+    path = save_weights(tiny_net, tmp_path / "activeeventnet.safetensors", metadata={"epoch": 3})
+    rebuilt = load_weights(path).eval()
+    assert rebuilt.settings == tiny_net.settings
+    for k, v in tiny_net.state_dict().items():
+        assert torch.equal(v, rebuilt.state_dict()[k]), k
+    left, right = small_pair()
+    monkeypatch.setattr(_weights, "WEIGHTS_DIR", tmp_path)
+    assert np.array_equal(predict(left, right), predict(left, right, model=tiny_net))
+    assert np.array_equal(predict(left, right, weights=path), predict(left, right, model=tiny_net))
+
+
+def test_corrupted_and_mismatched_files_raise_weights_error(tiny_net, tmp_path):
+    path = save_weights(tiny_net, tmp_path / "w.safetensors")
+    raw = path.read_bytes()
+    truncated = tmp_path / "truncated.safetensors"
+    truncated.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(WeightsError, match="not a readable safetensors"):
+        load_weights(truncated)
+    garbage = tmp_path / "garbage.safetensors"
+    garbage.write_bytes(b"\x80\x04 not a safetensors file at all")  # e.g. a pickle
+    with pytest.raises(WeightsError):
+        load_weights(garbage)
+    with pytest.raises(WeightsError, match="other shapes"):
+        load_weights(path, ActiveEventNet(max_disp=96))
+    with pytest.raises(WeightsError, match="ActiveEventNet weights"):
+        load_weights(path, ActiveEventNetPlus(max_disp=48))
+    from safetensors.torch import save_file
+
+    foreign = tmp_path / "foreign.safetensors"
+    save_file({"w": torch.zeros(2)}, str(foreign))
+    with pytest.raises(WeightsError, match="metadata"):
+        load_weights(foreign)
+    bad_settings = tmp_path / "bad_settings.safetensors"
+    save_file({"w": torch.zeros(2)}, str(bad_settings),
+              metadata={"format": "hybridstereo", "model": "activeeventnet", "settings": json.dumps({"max_disp": 7})})
+    with pytest.raises(WeightsError, match="settings"):
+        load_weights(bad_settings)
+    with pytest.raises(MissingWeightsError):
+        load_weights(tmp_path / "absent.safetensors")
