@@ -10,7 +10,7 @@ from ._recording import Recording
 
 _MAGIC = (
     (b"\x89HDF\r\n\x1a\n", "h5"),
-    (b"#!AEDAT4.0", "aedat4"),
+    (b"#!AER-DAT4.0", "aedat4"),
     (b"#ROSBAG V2.0", "ros1"),
     (b"\x89MCAP0\r\n", "ros2"),
     (b"SQLite format 3\x00", "ros2"),

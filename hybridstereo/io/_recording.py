@@ -107,6 +107,10 @@ def side_of(name: str) -> str | None:
     return "left" if is_left else "right"
 
 
+#: Trigger records (external sync pulses, APS frame/exposure markers): t µs, type (DV TriggerType value).
+TRIGGER_DTYPE = np.dtype([("t", np.int64), ("type", np.uint8)])
+
+
 class CameraSource:
     """One camera's events in a file, read on demand (internal interface of the readers).
 
@@ -126,6 +130,10 @@ class CameraSource:
     def frames(self) -> list[tuple[int, np.ndarray]]:
         """APS frames as ``(raw t_us, image)``; none by default."""
         return []
+
+    def triggers(self) -> np.ndarray:
+        """Trigger records with raw t (TRIGGER_DTYPE); none by default."""
+        return np.empty(0, dtype=TRIGGER_DTYPE)
 
     def close(self) -> None:
         """Release file handles."""
@@ -267,6 +275,17 @@ class Recording:
         src = self._source(camera)
         shift = self._shift(src)
         return [(int(t) + shift, img) for t, img in src.frames()]
+
+    def triggers(self, camera: str) -> np.ndarray:
+        """Trigger records of ``camera`` (TRIGGER_DTYPE: ``t`` µs on the recording's base, ``type``).
+
+        ``type`` is DV's TriggerType value (see :data:`hybridstereo.io.aedat4.TRIGGER_TYPES`);
+        empty for formats without triggers.
+        """
+        src = self._source(camera)
+        out = np.array(src.triggers(), dtype=TRIGGER_DTYPE, copy=True)
+        out["t"] += np.int64(self._shift(src))
+        return out
 
     def time_range_us(self, camera: str | None = None) -> tuple[int, int] | None:
         """``(first t, last t + 1)`` of one camera, or over all cameras; ``None`` without events."""
