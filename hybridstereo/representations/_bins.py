@@ -110,12 +110,20 @@ def resolve_bins(stream: EventStream, times_us, window_us) -> Bins:
     )
 
 
-def chunks_per_bin(n_bins: int, n_events: int) -> int:
-    """How many event ranges each bin is split into (1: one thread per bin)."""
+def plan(n_bins: int, n_events: int) -> int:
+    """How to spread the work over Numba's threads.
+
+    Returns 0 for the serial driver (one thread, or one small bin), 1 for one
+    thread per bin (at least as many bins as threads, or few events), else the
+    number of event chunks each bin is split into.
+    """
     threads = numba.get_num_threads()
-    if threads <= 1 or n_bins >= threads or n_events < 65536:
+    small = n_events < 65536
+    if threads <= 1 or (n_bins <= 1 and small):
+        return 0
+    if n_bins >= threads or small:
         return 1
-    return max(1, threads // n_bins)
+    return max(2, threads // n_bins)
 
 
 def finish(out: np.ndarray, bins: Bins) -> np.ndarray:

@@ -6,8 +6,9 @@ strided ``x``/``y``/``p`` fields first, see ``benchmarks/representations.py``)
 and on ``bounds``, an ``int64 [N, 2]`` array of ``[start, end)`` event indices,
 one row per output bin. Outputs are preallocated by the caller.
 
-Two drivers exist per accumulator:
+Three drivers exist per accumulator:
 
+* ``*_serial``: one thread, bins in turn (no parallel scheduling overhead);
 * ``*_bins``: ``prange`` over bins, each bin accumulated serially into its own
   output slice (used when there are at least as many bins as threads, or one
   thread);
@@ -36,6 +37,12 @@ def _count_range(ev, i0, i1, dst):
     for i in range(i0, i1):
         e = ev[i]
         dst[e.p, e.y, e.x] += np.float32(1.0)
+
+
+@njit(**_OPTS)
+def count_serial(ev, bounds, out):
+    for b in range(bounds.shape[0]):
+        _count_range(ev, bounds[b, 0], bounds[b, 1], out[b])
 
 
 @njit(parallel=True, **_OPTS)
@@ -73,6 +80,12 @@ def _mark_range(ev, i0, i1, dst):
     for i in range(i0, i1):
         e = ev[i]
         dst[e.p, e.y, e.x] = 1
+
+
+@njit(**_OPTS)
+def mark_serial(ev, bounds, out):
+    for b in range(bounds.shape[0]):
+        _mark_range(ev, bounds[b, 0], bounds[b, 1], out[b])
 
 
 @njit(parallel=True, **_OPTS)
@@ -137,15 +150,26 @@ def _voxel_range(ev, i0, i1, start_us, window_us, signed, dst):
             dst[k + 1, e.y, e.x] += v * frac
 
 
+@njit(**_OPTS)
+def _voxel_bin(ev, bounds, starts_us, window_us, signed, b, out):
+    acc = np.zeros(out.shape[1:], dtype=np.float64)
+    _voxel_range(ev, bounds[b, 0], bounds[b, 1], starts_us[b], window_us[b], signed, acc)
+    o = out[b].reshape(-1)
+    a = acc.reshape(-1)
+    for k in range(a.size):
+        o[k] = np.float32(a[k])
+
+
+@njit(**_OPTS)
+def voxel_serial(ev, bounds, starts_us, window_us, signed, out):
+    for b in range(bounds.shape[0]):
+        _voxel_bin(ev, bounds, starts_us, window_us, signed, b, out)
+
+
 @njit(parallel=True, **_OPTS)
 def voxel_bins(ev, bounds, starts_us, window_us, signed, out):
     for b in prange(bounds.shape[0]):
-        acc = np.zeros(out.shape[1:], dtype=np.float64)
-        _voxel_range(ev, bounds[b, 0], bounds[b, 1], starts_us[b], window_us[b], signed, acc)
-        o = out[b].reshape(-1)
-        a = acc.reshape(-1)
-        for k in range(a.size):
-            o[k] = np.float32(a[k])
+        _voxel_bin(ev, bounds, starts_us, window_us, signed, b, out)
 
 
 @njit(parallel=True, **_OPTS)
@@ -177,6 +201,12 @@ def _last_time_range(ev, i0, i1, dst):
     for i in range(i0, i1):
         e = ev[i]
         dst[e.p, e.y, e.x] = e.t
+
+
+@njit(**_OPTS)
+def last_time_serial(ev, bounds, out):
+    for b in range(bounds.shape[0]):
+        _last_time_range(ev, bounds[b, 0], bounds[b, 1], out[b])
 
 
 @njit(parallel=True, **_OPTS)
@@ -239,9 +269,9 @@ def sae_from_last_time(last, out):
 
 
 # ----------------------------------------------------------------------------- event stack
-@njit(parallel=True, **_OPTS)
-def event_stack_bins(ev, bounds, out):
-    """out: float32 [N, S, H, W], zero-filled.
+@njit(**_OPTS)
+def _event_stack_bin(ev, i0, i1, dst):
+    """dst: float32 [S, H, W], zero-filled.
 
     Stack k of a bin with n events holds, per pixel, the polarity (+1 ON, -1 OFF)
     of the newest event among the bin's last ceil(n / 2**k) events (0 if none).
@@ -249,22 +279,32 @@ def event_stack_bins(ev, bounds, out):
     rank (0 = newest event of the bin) is below ceil(n / 2**k), so one pass that
     records each pixel's newest event index answers all stacks.
     """
-    nb, nstacks, h, w = out.shape
-    for b in prange(nb):
-        i0, i1 = bounds[b, 0], bounds[b, 1]
-        n = i1 - i0
-        newest = np.full((h, w), -1, dtype=np.int64)
-        for i in range(i0, i1):
-            e = ev[i]
-            newest[e.y, e.x] = i
-        for y in range(h):
-            for x in range(w):
-                j = newest[y, x]
-                if j < 0:
-                    continue
-                rank = i1 - 1 - j
-                v = np.float32(1.0) if ev[j].p == 1 else np.float32(-1.0)
-                for k in range(nstacks):
-                    n_k = (n + (np.int64(1) << k) - 1) >> k
-                    if rank < n_k:
-                        out[b, k, y, x] = v
+    nstacks, h, w = dst.shape
+    n = i1 - i0
+    newest = np.full((h, w), -1, dtype=np.int64)
+    for i in range(i0, i1):
+        e = ev[i]
+        newest[e.y, e.x] = i
+    for y in range(h):
+        for x in range(w):
+            j = newest[y, x]
+            if j < 0:
+                continue
+            rank = i1 - 1 - j
+            v = np.float32(1.0) if ev[j].p == 1 else np.float32(-1.0)
+            for k in range(nstacks):
+                n_k = (n + (np.int64(1) << k) - 1) >> k
+                if rank < n_k:
+                    dst[k, y, x] = v
+
+
+@njit(**_OPTS)
+def event_stack_serial(ev, bounds, out):
+    for b in range(bounds.shape[0]):
+        _event_stack_bin(ev, bounds[b, 0], bounds[b, 1], out[b])
+
+
+@njit(parallel=True, **_OPTS)
+def event_stack_bins(ev, bounds, out):
+    for b in prange(bounds.shape[0]):
+        _event_stack_bin(ev, bounds[b, 0], bounds[b, 1], out[b])

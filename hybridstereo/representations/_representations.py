@@ -12,6 +12,7 @@ events gives its documented fill value, NaN).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from . import _kernels as K
@@ -20,8 +21,8 @@ from ._bins import (
     check_int,
     check_positive_float,
     check_stream,
-    chunks_per_bin,
     finish,
+    plan,
     resolve_bins,
 )
 
@@ -60,21 +61,25 @@ def count_image(stream, *, times_us=None, window_us=None) -> np.ndarray:
     check_stream(stream)
     bins = resolve_bins(stream, times_us, window_us)
     out = np.zeros(_shape(stream, bins, 2), dtype=np.float32)
-    chunks = chunks_per_bin(len(bins.bounds), _n_events(bins))
-    if chunks == 1:
+    how = plan(len(bins.bounds), _n_events(bins))
+    if how == 0:
+        K.count_serial(stream.events, bins.bounds, out)
+    elif how == 1:
         K.count_bins(stream.events, bins.bounds, out)
     else:
-        K.count_chunks(stream.events, bins.bounds, chunks, out)
+        K.count_chunks(stream.events, bins.bounds, how, out)
     return finish(out, bins)
 
 
 def _marks(stream, bins):
     out = np.zeros(_shape(stream, bins, 2), dtype=np.uint8)
-    chunks = chunks_per_bin(len(bins.bounds), _n_events(bins))
-    if chunks == 1:
+    how = plan(len(bins.bounds), _n_events(bins))
+    if how == 0:
+        K.mark_serial(stream.events, bins.bounds, out)
+    elif how == 1:
         K.mark_bins(stream.events, bins.bounds, out)
     else:
-        K.mark_chunks(stream.events, bins.bounds, chunks, out)
+        K.mark_chunks(stream.events, bins.bounds, how, out)
     return out
 
 
@@ -159,21 +164,26 @@ def voxel_grid(stream, *, num_bins=5, times_us=None, window_us=None, signed=True
         raise RepresentationError(f"signed: expected a bool, found {signed!r}")
     bins = resolve_bins(stream, times_us, window_us)
     out = np.zeros(_shape(stream, bins, num_bins), dtype=np.float32)
-    chunks = chunks_per_bin(len(bins.bounds), _n_events(bins))
-    if chunks == 1:
-        K.voxel_bins(stream.events, bins.bounds, bins.starts_us, bins.windows_us, bool(signed), out)
+    args = (stream.events, bins.bounds, bins.starts_us, bins.windows_us, bool(signed))
+    how = plan(len(bins.bounds), _n_events(bins))
+    if how == 0:
+        K.voxel_serial(*args, out)
+    elif how == 1:
+        K.voxel_bins(*args, out)
     else:
-        K.voxel_chunks(stream.events, bins.bounds, bins.starts_us, bins.windows_us, bool(signed), chunks, out)
+        K.voxel_chunks(*args, how, out)
     return finish(out, bins)
 
 
 def _last_times(stream, bins):
     out = np.full(_shape(stream, bins, 2), K.NO_TIME, dtype=np.int64)
-    chunks = chunks_per_bin(len(bins.bounds), _n_events(bins))
-    if chunks == 1:
+    how = plan(len(bins.bounds), _n_events(bins))
+    if how == 0:
+        K.last_time_serial(stream.events, bins.bounds, out)
+    elif how == 1:
         K.last_time_bins(stream.events, bins.bounds, out)
     else:
-        K.last_time_chunks(stream.events, bins.bounds, chunks, out)
+        K.last_time_chunks(stream.events, bins.bounds, how, out)
     return out
 
 
@@ -283,5 +293,9 @@ def event_stack(stream, *, num_stacks=10, num_events=None, times_us=None, window
             bounds[:, 0] = np.maximum(bounds[:, 0], bounds[:, 1] - num_events)
         batched = bins.batched
     out = np.zeros((bounds.shape[0], num_stacks, stream.height, stream.width), dtype=np.float32)
-    K.event_stack_bins(stream.events, np.ascontiguousarray(bounds), out)
+    bounds = np.ascontiguousarray(bounds)
+    if numba.get_num_threads() <= 1 or bounds.shape[0] <= 1:  # a bin is one pass: no chunking
+        K.event_stack_serial(stream.events, bounds, out)
+    else:
+        K.event_stack_bins(stream.events, bounds, out)
     return out if batched else out[0]
