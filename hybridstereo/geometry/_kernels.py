@@ -7,20 +7,20 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def remap_events_kernel(x, y, t, p, table, width, out_x, out_y, out_t, out_p):  # pragma: no cover - compiled
-    """Apply a packed forward table to events, keeping order; returns the number kept.
+def remap_events_kernel(events, table, width, out):  # pragma: no cover - compiled
+    """Apply a packed forward table to events, keeping their order; returns the number kept.
 
+    ``events`` and ``out`` are arrays of ``EVENT_DTYPE`` (``out`` at least as long);
     ``table[y * width + x]`` is ``(ry << 16) | rx`` of the rectified pixel, or -1
     when the raw pixel leaves the rectified image.
     """
     k = 0
-    for i in range(x.shape[0]):
-        j = table[np.int64(y[i]) * width + np.int64(x[i])]
+    for i in range(events.shape[0]):
+        j = table[np.int64(events[i].y) * width + np.int64(events[i].x)]
         if j >= 0:
-            out_x[k] = j & 0xFFFF
-            out_y[k] = j >> 16
-            out_t[k] = t[i]
-            out_p[k] = p[i]
+            out[k] = events[i]
+            out[k].x = j & 0xFFFF
+            out[k].y = j >> 16
             k += 1
     return k
 

@@ -162,9 +162,9 @@ class EventRectifier:
             )
         ev = stream.events
         out = np.empty(len(ev), dtype=EVENT_DTYPE)
-        n = remap_events_kernel(ev["x"], ev["y"], ev["t"], ev["p"], self._table, np.int64(w),
-                                out["x"], out["y"], out["t"], out["p"])
-        kept = out[:n] if n == len(ev) or n > len(ev) // 2 else out[:n].copy()
+        n = remap_events_kernel(ev, self._table, np.int64(w), out) if len(ev) else 0
+        # keep the buffer when most events survive; copy small survivors so the big buffer is freed
+        kept = out[:n] if n > len(ev) // 2 else out[:n].copy()
         return EventStream._wrap(kept, self._width, self._height), int(len(ev) - n)
 
 
