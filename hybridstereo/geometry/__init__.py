@@ -1,14 +1,22 @@
 """Stereo geometry: calibration, event rectification, disparity ↔ depth (DESIGN §2)."""
 
-from ._calibration import StereoCalibration, canonical_distortion_model
+from ._calibration import PAPER_RIGS, StereoCalibration, canonical_distortion_model
 from ._depth import depth_to_disparity, disparity_to_depth
 from ._errors import CalibrationError
-from ._rectify import EventRectifier, forward_rectify_map, read_rectify_map_h5, write_rectify_map_h5
+from ._rectify import (
+    EventRectifier,
+    StereoRectifier,
+    forward_rectify_map,
+    read_rectify_map_h5,
+    write_rectify_map_h5,
+)
 
 __all__ = [
     "CalibrationError",
     "EventRectifier",
+    "PAPER_RIGS",
     "StereoCalibration",
+    "StereoRectifier",
     "canonical_distortion_model",
     "depth_to_disparity",
     "disparity_to_depth",

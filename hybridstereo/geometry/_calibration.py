@@ -23,6 +23,14 @@ _MODEL_ALIASES = {
 }
 _DIST_LENGTHS = {"radtan": (4, 5, 8, 12, 14), "equidistant": (4,)}
 
+#: Rectified rigs of the paper's datasets (DESIGN §3): Active-Event-Stereo real
+#: (DAVIS346 pair) and RealSense-Event-Sim; use with :meth:`StereoCalibration.ideal`
+#: or :func:`disparity_to_depth`.
+PAPER_RIGS = {
+    "real": {"focal_px": 340.608, "baseline_m": 0.059428},
+    "sim": {"focal_px": 638.06, "baseline_m": 0.049938},
+}
+
 
 def canonical_distortion_model(name: str, *, source: str = "distortion_model") -> str:
     """Map a distortion-model name (Kalibr, ROS, DSEC, DV spellings) to ``"radtan"`` or ``"equidistant"``."""
@@ -334,6 +342,12 @@ class StereoCalibration:
 
         ``cx``, ``cy`` default to the image centre ``((width − 1)/2, (height − 1)/2)``;
         ``focal_y_px`` defaults to ``focal_px``.
+
+        Examples
+        --------
+        >>> c = StereoCalibration.ideal(**PAPER_RIGS["real"])
+        >>> round(c.focal_px * c.baseline_m / 20.0, 4)  # depth (m) at 20 px disparity
+        1.0121
         """
         for name, v in (("focal_px", focal_px), ("baseline_m", baseline_m)):
             if not np.isscalar(v) or not np.isfinite(v) or not float(v) > 0:

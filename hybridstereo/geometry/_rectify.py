@@ -168,6 +168,35 @@ class EventRectifier:
         return EventStream._wrap(kept, self._width, self._height), int(len(ev) - n)
 
 
+class StereoRectifier:
+    """Rectify a left/right pair of event streams with one calibration (two forward tables).
+
+    Building the tables costs one ``undistortPoints`` over every pixel per camera
+    (~0.1 s at 346×260); build once and reuse for every window of a recording.
+
+    Parameters
+    ----------
+    calibration : StereoCalibration
+
+    Attributes
+    ----------
+    left, right : EventRectifier
+    calibration : StereoCalibration
+        The ideal calibration of the rectified views (``calibration.rectified()``).
+    """
+
+    def __init__(self, calibration: StereoCalibration):
+        self.left = EventRectifier(calibration, "left")
+        self.right = EventRectifier(calibration, "right")
+        self.calibration = calibration.rectified()
+
+    def rectify(self, left: EventStream, right: EventStream) -> tuple[EventStream, EventStream, dict]:
+        """Rectified left and right streams and ``{"left": n_dropped, "right": n_dropped}``."""
+        lr, nl = self.left.rectify(left)
+        rr, nr = self.right.rectify(right)
+        return lr, rr, {"left": nl, "right": nr}
+
+
 def write_rectify_map_h5(path, rectify_map) -> None:
     """Write a forward map in DSEC's ``rectify_map.h5`` layout (dataset ``rectify_map``, (H, W, 2) float32)."""
     import h5py

@@ -112,6 +112,15 @@ def evaluate(pred, gt, *, max_disp: float = 192, mask=None, per_frame: bool = Fa
         Keys ``epe, rmse, d1, bad1, bad2, bad3, density, n_valid, n_gt`` (floats;
         the two counts are ints); with ``aggregate="frames"`` also ``n_frames``
         (frames averaged for the errors).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> gt = np.array([[10.0, 20.0, 0.0, 100.0]])      # 0 = invalid
+    >>> pred = np.array([[11.0, 24.0, 5.0, np.nan]])   # NaN = not answered
+    >>> r = evaluate(pred, gt)
+    >>> r["epe"], r["d1"], r["bad3"], round(r["density"], 3)
+    (2.5, 0.5, 0.5, 0.667)
     """
     if aggregate not in _AGGREGATES:
         raise ShapeError(f"aggregate must be one of {_AGGREGATES}, got {aggregate!r}")

@@ -59,6 +59,13 @@ def colorize_disparity(disp, *, max_disp: float, min_disp: float = 0.0, cmap: st
     Returns
     -------
     image : ndarray, shape (H, W, 3), uint8 (RGB)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> img = colorize_disparity(np.array([[0.0, np.nan, 192.0]]), max_disp=192)
+    >>> img.shape, img[0, 1].tolist()
+    ((1, 3, 3), [0, 0, 0])
     """
     import matplotlib
 

@@ -9,6 +9,7 @@ from hybridstereo.geometry import (
     CalibrationError,
     EventRectifier,
     StereoCalibration,
+    StereoRectifier,
     forward_rectify_map,
     read_rectify_map_h5,
     write_rectify_map_h5,
@@ -229,3 +230,26 @@ def _write_dv_json(dv, c, path):
     for cam in cams:
         cs.addCameraCalibration(cam)
     cs.writeToFile(str(path))
+
+
+def test_stereo_rectifier_events_of_3d_points(rng):
+    """Raw events of 3D points in both cameras → rectified pair on one row with x_l − x_r = f·B/Z (±1 px)."""
+    c = distorted_rig()
+    X = np.stack([rng.uniform(-0.4, 0.4, 500), rng.uniform(-0.3, 0.3, 500), rng.uniform(0.8, 3.0, 500)], axis=1)
+    uv_l = np.rint(_project("radtan", X, np.zeros(3), np.zeros(3), c.K_left, c.dist_left)).astype(int)
+    uv_r = np.rint(_project("radtan", X, cv2.Rodrigues(c.R)[0], c.T, c.K_right, c.dist_right)).astype(int)
+    ok = (uv_l.min(1) >= 0) & (uv_r.min(1) >= 0) & (uv_l[:, 0] < 346) & (uv_r[:, 0] < 346) & \
+         (uv_l[:, 1] < 260) & (uv_r[:, 1] < 260)
+    sr = StereoRectifier(c)
+    t = np.arange(ok.sum())
+    left, right, dropped = sr.rectify(_stream(uv_l[ok, 0], uv_l[ok, 1], t=t), _stream(uv_r[ok, 0], uv_r[ok, 1], t=t))
+    assert set(dropped) == {"left", "right"}
+    # match events through their (unique) timestamps
+    common, il, ir = np.intersect1d(left.t, right.t, return_indices=True)
+    assert len(common) > 0.8 * ok.sum()
+    z_rect = (c.R1 @ X[ok][common].T)[2]
+    disp = left.x[il].astype(float) - right.x[ir].astype(float)
+    err = np.abs(disp - c.focal_px * c.baseline_m / z_rect)
+    assert err.max() <= 2.0 and err.mean() < 0.8
+    assert np.abs(left.y[il].astype(int) - right.y[ir].astype(int)).max() <= 1
+    assert sr.calibration.is_rectified and sr.calibration.baseline_m == pytest.approx(c.baseline_m)
