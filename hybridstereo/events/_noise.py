@@ -1,7 +1,8 @@
 """Event noise filters: refractory period, background activity, hot pixels.
 
 Each filter returns a new :class:`EventStream` (the input is untouched) and
-costs O(1) per event plus O(H·W) memory.
+costs O(1) per event plus O(H·W) memory. The Numba kernels (``_kernels.py``)
+are imported on first use, so ``import hybridstereo`` does not load Numba.
 """
 
 from __future__ import annotations
@@ -9,10 +10,15 @@ from __future__ import annotations
 import numpy as np
 
 from .._errors import EventFormatError, ShapeError
-from . import _kernels as K
 from ._stream import EventStream
 
 _REFRACTORY_MODES = ("last_event", "last_kept")
+
+
+def _kernels():
+    from . import _kernels
+
+    return _kernels
 
 
 def _check_stream(stream) -> EventStream:
@@ -61,7 +67,7 @@ def refractory_filter(stream, *, refractory_us, measure_from="last_event") -> Ev
     if measure_from not in _REFRACTORY_MODES:
         raise EventFormatError(f"measure_from: expected one of {_REFRACTORY_MODES}, found {measure_from!r}")
     keep = np.empty(len(stream), dtype=np.bool_)
-    K.refractory_keep(stream.events, stream.width, stream.height, period, measure_from == "last_kept", keep)
+    _kernels().refractory_keep(stream.events, stream.width, stream.height, period, measure_from == "last_kept", keep)
     return _apply(stream, keep)
 
 
@@ -90,7 +96,7 @@ def background_activity_filter(stream, *, time_window_us) -> EventStream:
     _check_stream(stream)
     window = _check_duration("time_window_us", time_window_us)
     keep = np.empty(len(stream), dtype=np.bool_)
-    K.background_activity_keep(stream.events, stream.width, stream.height, window, keep)
+    _kernels().background_activity_keep(stream.events, stream.width, stream.height, window, keep)
     return _apply(stream, keep)
 
 
@@ -121,7 +127,7 @@ def detect_hot_pixels(stream, *, factor=10.0, min_events=10) -> np.ndarray:
     if isinstance(min_events, bool) or not isinstance(min_events, (int, np.integer)) or min_events < 1:
         raise EventFormatError(f"min_events: expected an integer >= 1, found {min_events!r}")
     counts = np.zeros(stream.shape, dtype=np.int64)
-    K.pixel_counts(stream.events, stream.width, stream.height, counts)
+    _kernels().pixel_counts(stream.events, stream.width, stream.height, counts)
     active = counts[counts > 0]
     if active.size == 0:
         return np.zeros(stream.shape, dtype=bool)
@@ -153,5 +159,5 @@ def hot_pixel_filter(stream, *, mask=None, factor=10.0, min_events=10) -> EventS
         if hot.dtype != np.bool_:
             raise ShapeError(f"mask: expected a bool array (True = hot pixel), found dtype {hot.dtype}")
     keep = np.empty(len(stream), dtype=np.bool_)
-    K.mask_keep(stream.events, np.ascontiguousarray(hot, dtype=np.uint8), keep)
+    _kernels().mask_keep(stream.events, np.ascontiguousarray(hot, dtype=np.uint8), keep)
     return _apply(stream, keep)
