@@ -234,11 +234,13 @@ class Aedat4Source(CameraSource):
         self._rec = None
 
 
-def read_aedat4(path, *, sensor_size=None) -> Recording:
+def read_aedat4(path, *, sensor_size=None, t_offset_us: int | None = None) -> Recording:
     """Open an AEDAT4 mono or stereo recording.
 
     Cameras are the ``source`` names of the event streams in file order (e.g.
     ``DAVIS346_LEFT``, ``DAVIS346_RIGHT``; ``"left"``/``"right"`` resolve from them).
+    ``t_offset_us`` forces the time base (default: earliest ``tsOffset``, else the
+    earliest timestamp).
     """
     path = Path(path)
     streams = inspect_aedat4(path)
@@ -256,8 +258,10 @@ def read_aedat4(path, *, sensor_size=None) -> Recording:
         slot = cameras[c]
         sources.append(Aedat4Source(path, c, slot["events"], slot.get("frames"), slot.get("triggers"),
                                     sensor_size=sensor_size, single_camera=len(cams) == 1))
-    origins = [s.origin_us() for s in sources if s.origin_us() is not None]
-    return Recording(path, sources, t_offset_us=min(origins) if origins else 0, format="aedat4")
+    if t_offset_us is None:
+        origins = [s.origin_us() for s in sources if s.origin_us() is not None]
+        t_offset_us = min(origins) if origins else 0
+    return Recording(path, sources, t_offset_us=int(t_offset_us), format="aedat4")
 
 
 # ---------------------------------------------------------------------------------------- writing
