@@ -86,6 +86,37 @@ def colorize_disparity(disp, *, max_disp: float, min_disp: float = 0.0, cmap: st
     return out
 
 
+def colorbar(*, max_disp: float, min_disp: float = 0.0, cmap: str = "magma", height_px: int = 260,
+             width_px: int = 56, n_ticks: int = 5, unit: str = "px") -> np.ndarray:
+    """A vertical colour bar (top = ``max_disp``) with tick labels, to sit beside :func:`colorize_disparity`.
+
+    Returns
+    -------
+    image : ndarray, shape (height_px, width_px, 3), uint8 (RGB)
+        White background; the bar fills the left ``width_px // 3`` columns.
+    """
+    import cv2
+
+    if height_px < 16 or width_px < 24 or n_ticks < 2:
+        raise ShapeError(f"colorbar needs height_px ≥ 16, width_px ≥ 24, n_ticks ≥ 2; got "
+                         f"{height_px}, {width_px}, {n_ticks}")
+    values = np.linspace(max_disp, min_disp, height_px)[:, None]
+    bar_w = width_px // 3
+    out = np.full((height_px, width_px, 3), 255, dtype=np.uint8)
+    out[:, :bar_w] = colorize_disparity(np.repeat(values, bar_w, axis=1), max_disp=max_disp, min_disp=min_disp,
+                                        cmap=cmap)
+    canvas = np.ascontiguousarray(out)
+    for k in range(n_ticks):
+        row = int(round(k * (height_px - 1) / (n_ticks - 1)))
+        value = max_disp - k * (max_disp - min_disp) / (n_ticks - 1)
+        canvas[row, bar_w:bar_w + 3] = 0
+        y = min(max(row + 4, 10), height_px - 2)
+        cv2.putText(canvas, f"{value:g}", (bar_w + 4, y), cv2.FONT_HERSHEY_SIMPLEX, 0.3, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(canvas, unit, (bar_w + 4, height_px // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.3, (80, 80, 80), 1,
+                cv2.LINE_AA)
+    return canvas
+
+
 def colorize_events(rep_or_stream, *, background: str = "white") -> np.ndarray:
     """The paper's event image: ON pixels red, OFF pixels blue, OFF drawn over ON.
 

@@ -121,3 +121,17 @@ def test_inputs_untouched():
     colorize_disparity(d, max_disp=2.0)
     error_map(d, d)
     assert d[0, 0] == 1.0 and np.isnan(d[0, 1])
+
+
+def test_colorbar_top_is_max_and_bottom_min():
+    from hybridstereo.viz import colorbar
+
+    bar = colorbar(max_disp=100.0, height_px=50, width_px=30)
+    assert bar.shape == (50, 30, 3) and bar.dtype == np.uint8
+    top = colorize_disparity(np.array([[100.0]]), max_disp=100.0)[0, 0]
+    bottom = colorize_disparity(np.array([[0.0]]), max_disp=100.0)[0, 0]
+    np.testing.assert_array_equal(bar[0, 0], top)
+    np.testing.assert_array_equal(bar[-1, 0], bottom)
+    assert (bar[:, 10:] != 255).any()  # tick labels drawn
+    with pytest.raises(ShapeError, match="height_px"):
+        colorbar(max_disp=10.0, height_px=4)
