@@ -108,6 +108,12 @@ class EventRectifier:
         self._width, self._height = int(width), int(height)
         self._table = pack_table(m, self._width, self._height)
         self._table.flags.writeable = False
+        h, w = self._raw_shape
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.int32)
+        # an ideal rig's table maps every pixel onto itself: rectify() then returns its input
+        self._identity = (w, h) == (self._width, self._height) and np.array_equal(
+            self._table, ((yy << 16) | xx).ravel()
+        )
         self.camera = camera
 
     @classmethod
@@ -145,7 +151,8 @@ class EventRectifier:
         """Rectified events (rounded to the nearest pixel) and how many were dropped.
 
         Events whose rectified position leaves the image are dropped; the order
-        (and so time sorting) of the others is kept. The input is not modified.
+        (and so time sorting) of the others is kept. The input is not modified; when
+        the table is the identity (an ideal rig) the input stream itself is returned.
 
         Returns
         -------
@@ -160,6 +167,8 @@ class EventRectifier:
             raise CalibrationError(
                 f"stream sensor {stream.width}x{stream.height} does not match the calibration's raw image {w}x{h}"
             )
+        if self._identity:
+            return stream, 0
         ev = stream.events
         out = np.empty(len(ev), dtype=EVENT_DTYPE)
         n = remap_events_kernel(ev, self._table, np.int64(w), out) if len(ev) else 0

@@ -109,7 +109,9 @@ def test_ideal_calibration_is_identity(slanted_pair):
     left, _, _ = slanted_pair
     rect = EventRectifier(StereoCalibration.ideal(), "left")
     out, n_dropped = rect.rectify(left)
-    assert n_dropped == 0 and out.equals(left)
+    assert n_dropped == 0 and out is left  # identity table: no copy
+    # the kernel on the identity table gives the same events
+    np.testing.assert_array_equal(remap_events_reference(left.events, rect.table, 346), left.events)
 
 
 def test_shift_map_drops_and_counts_exactly():
