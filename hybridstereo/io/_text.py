@@ -1,0 +1,315 @@
+"""Plain event files: ``t x y p`` text/CSV (E2VID / v2e convention) and ``.npy`` / ``.npz`` arrays.
+
+Text: an optional first line ``width height``, optional ``#`` comments, then one
+event a line as ``t x y p`` (whitespace or commas). A header line of column names
+(e.g. ``t,x,y,p`` or ``x y t p``) sets the column order. Timestamps with a decimal
+point or exponent are seconds, integer ones microseconds (nanoseconds above 10¹⁷);
+the unit found is reported as ``Recording.t_unit``. Polarity 0/1 or -1/+1.
+
+``.npy``: a structured array with fields x, y, t, p (aliases ``ts``/``timestamp``,
+``polarity``), or a 2-D ``[N, 4]`` array with ``columns`` naming its columns.
+``.npz``: arrays ``x, y, t, p`` (one camera) or ``<camera>/x`` … (several), with
+optional ``width``/``height`` (or ``<camera>/width`` …) and ``t_offset_us``.
+"""
+
+from __future__ import annotations
+
+import re
+import zipfile
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from ..events import EVENT_DTYPE, EventStream
+from ._errors import RecordingError, where
+from ._recording import ArraySource, Recording, resolve_sensor_size
+
+_FIELD_ALIASES = {"x": "x", "y": "y", "t": "t", "ts": "t", "timestamp": "t", "timestamps": "t", "time": "t",
+                  "p": "p", "pol": "p", "polarity": "p", "polarities": "p"}
+_NS_THRESHOLD = 10**17
+
+
+class FileRecording(Recording):
+    """A recording read whole from a text, ``.npy`` or ``.npz`` file; ``t_unit`` says how t was stored."""
+
+    def __init__(self, *args, t_unit: str, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.t_unit = t_unit
+
+
+def _detect_unit(t: np.ndarray, is_float: bool) -> str:
+    if is_float:
+        return "s"
+    if t.size and np.abs(t).max() >= _NS_THRESHOLD:
+        return "ns"
+    return "us"
+
+
+def _to_us(t: np.ndarray, unit: str, path) -> np.ndarray:
+    if unit == "us":
+        if t.dtype.kind == "f":
+            if not np.all(t == np.round(t)):
+                raise RecordingError(f"{where(path)}t_unit='us' but t has fractions; pass t_unit='s'")
+        return t.astype(np.int64)
+    scale = {"s": 1e6, "ms": 1e3, "ns": 1e-3}.get(unit)
+    if scale is None:
+        raise RecordingError(f"{where(path)}t_unit must be 's', 'ms', 'us' or 'ns', got {unit!r}")
+    if unit == "ns" and t.dtype.kind in "iu":
+        return t.astype(np.int64) // 1000
+    f = t.astype(np.float64)
+    if not np.isfinite(f).all():
+        i = int(np.flatnonzero(~np.isfinite(f))[0])
+        raise RecordingError(f"{where(path)}field 't' has non-finite value at index {i}")
+    return np.round(f * scale).astype(np.int64)
+
+
+def _build_events(x, y, t_us, p, path, camera) -> np.ndarray:
+    n = t_us.shape[0]
+    for name, v in (("x", x), ("y", y), ("p", p)):
+        if v.shape[0] != n:
+            raise RecordingError(f"{where(path)}field '{name}' has {v.shape[0]} values but 't' has {n}")
+    for name, v in (("x", x), ("y", y)):
+        if v.dtype.kind == "f" and not np.all(v == np.round(v)):
+            i = int(np.flatnonzero(v != np.round(v))[0])
+            raise RecordingError(f"{where(path)}camera '{camera}': field '{name}' has non-integral value {v[i]} at index {i}")
+        bad = (v < 0) | (v > 65535)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise RecordingError(f"{where(path)}camera '{camera}': field '{name}' has value {v[i]} at index {i}, "
+                                 "outside [0, 65535]")
+    pv = np.asarray(p)
+    if pv.dtype == np.bool_:
+        pol = pv.astype(np.uint8)
+    else:
+        bad = (pv != 0) & (pv != 1) & (pv != -1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise RecordingError(f"{where(path)}camera '{camera}': field 'p' has value {pv[i]} at index {i}; "
+                                 "expected 0/1 or -1/+1")
+        pol = (pv > 0).astype(np.uint8)
+    events = np.empty(n, dtype=EVENT_DTYPE)
+    events["x"], events["y"], events["t"], events["p"] = x, y, t_us, pol
+    return events
+
+
+def _guess(events_list):
+    def guess():
+        nonempty = [e for e in events_list if e.size]
+        if not nonempty:
+            return None
+        return (max(int(e["x"].max()) for e in nonempty) + 1, max(int(e["y"].max()) for e in nonempty) + 1)
+    return guess
+
+
+# ---------------------------------------------------------------------------------------- text
+def _split(line: str) -> list[str]:
+    return [tok for tok in re.split(r"[,\s;]+", line.strip()) if tok]
+
+
+def read_text_recording(path, *, sensor_size=None, t_unit: str | None = None, columns: str | None = None,
+                        camera: str = "events") -> FileRecording:
+    """Read a ``t x y p`` text/CSV file (see the module notes for the accepted layouts).
+
+    Parameters
+    ----------
+    t_unit : {"s", "ms", "us", "ns"}, optional
+        Unit of t; detected when omitted (decimal point → seconds, else µs).
+    columns : str, optional
+        Column order as a string such as ``"txyp"`` (default from a header line, else ``"txyp"``).
+    """
+    path = Path(path)
+    try:
+        with open(path, "r", encoding="ascii") as fh:
+            lines = fh.read().splitlines()
+    except (UnicodeDecodeError, OSError) as exc:
+        raise RecordingError(f"{where(path)}not a readable text file: {exc}") from None
+    stored, order, first_data = None, columns, None
+    k = 0
+    while k < len(lines):
+        line = lines[k].strip()
+        if not line or line.startswith("#") or line.startswith("%"):
+            k += 1
+            continue
+        toks = _split(line)
+        lowered = [t.lower() for t in toks]
+        if all(t in _FIELD_ALIASES for t in lowered):
+            fields = [_FIELD_ALIASES[t] for t in lowered]
+            if sorted(fields) != ["p", "t", "x", "y"]:
+                raise RecordingError(f"{where(path)}line {k + 1}: header {toks} must name t, x, y and p once each")
+            order = order or "".join(fields)
+            k += 1
+            continue
+        if len(toks) == 2 and stored is None and first_data is None:
+            try:
+                stored = (int(toks[0]), int(toks[1]))
+            except ValueError:
+                raise RecordingError(f"{where(path)}line {k + 1}: expected 'width height', found {line[:60]!r}") from None
+            k += 1
+            continue
+        first_data = k
+        break
+    order = order or "txyp"
+    if sorted(order) != ["p", "t", "x", "y"]:
+        raise RecordingError(f"columns must be a permutation of 'txyp', got {order!r}")
+    body = lines[first_data:] if first_data is not None else []
+    rows = [ln for ln in body if ln.strip() and not ln.lstrip().startswith(("#", "%"))]
+    if rows and "," in rows[0]:
+        rows = [ln.replace(",", " ") for ln in rows]
+    try:
+        table = np.loadtxt(rows, dtype=str, ndmin=2) if rows else np.empty((0, 4), dtype=str)
+    except ValueError as exc:
+        raise RecordingError(f"{where(path)}rows do not all have the same number of columns: {exc}") from None
+    if table.shape[1] != 4:
+        raise RecordingError(f"{where(path)}expected 4 columns (t x y p), found {table.shape[1]}")
+    col = {c: table[:, i] for i, c in enumerate(order)}
+    try:
+        t_str = col["t"]
+        is_float = bool(np.char.find(t_str, ".").max(initial=-1) >= 0 or
+                        np.char.find(np.char.lower(t_str), "e").max(initial=-1) >= 0)
+        t_raw = t_str.astype(np.float64) if is_float else t_str.astype(np.int64)
+        x, y = col["x"].astype(np.float64), col["y"].astype(np.float64)
+        p = col["p"].astype(np.float64)
+    except (ValueError, OverflowError) as exc:
+        bad_row = _first_bad_row(table)
+        raise RecordingError(f"{where(path)}non-numeric value in data row {bad_row}: {exc}") from None
+    unit = t_unit or _detect_unit(t_raw, is_float)
+    events = _build_events(x, y, _to_us(t_raw, unit, path), p, path, camera)
+    width, height = resolve_sensor_size(path, stored, sensor_size, _guess([events]),
+                                        stored_from="its 'width height' header")
+    src = ArraySource(camera, events, width, height, path=path)
+    return FileRecording(path, [src], format="text", t_unit=unit)
+
+
+def _first_bad_row(table) -> int:
+    for i, row in enumerate(table):
+        try:
+            [float(v) for v in row]
+        except ValueError:
+            return i
+    return -1
+
+
+def write_text(path, stream: EventStream, *, t_unit: str = "us", header: bool = True, delimiter: str = " ") -> None:
+    """Write ``t x y p`` lines (``width height`` first when ``header``); ``t_unit`` "us" or "s" (exact decimals)."""
+    if not isinstance(stream, EventStream):
+        raise RecordingError(f"{where(path)}stream must be an EventStream, got {type(stream).__name__}")
+    if t_unit not in ("us", "s"):
+        raise RecordingError(f"t_unit must be 'us' or 's', got {t_unit!r}")
+    if delimiter not in (" ", ",", "\t"):
+        raise RecordingError(f"delimiter must be ' ', ',' or a tab, got {delimiter!r}")
+    t = stream.t
+    if t_unit == "s":
+        sign = np.where(t < 0, "-", "")
+        a = np.abs(t)
+        t_col = np.char.add(np.char.add(sign, (a // 1_000_000).astype(str)),
+                            np.char.add(".", np.char.zfill((a % 1_000_000).astype(str), 6)))
+    else:
+        t_col = t.astype(str)
+    d = delimiter
+    lines = np.char.add(np.char.add(np.char.add(t_col, d + ""), np.char.add(stream.x.astype(str), d)),
+                        np.char.add(np.char.add(stream.y.astype(str), d), stream.p.astype(str)))
+    with open(path, "w", encoding="ascii") as fh:
+        if header:
+            fh.write(f"{stream.width}{d}{stream.height}\n")
+        if lines.size:
+            fh.write("\n".join(lines.tolist()))
+            fh.write("\n")
+
+
+# ---------------------------------------------------------------------------------------- npy / npz
+def _fields_of(arr: np.ndarray, path, columns: str | None):
+    if arr.dtype.names:
+        found = {}
+        for name in arr.dtype.names:
+            key = _FIELD_ALIASES.get(name.lower())
+            if key is not None and key not in found:
+                found[key] = arr[name]
+        missing = [k for k in "xytp" if k not in found]
+        if missing:
+            raise RecordingError(f"{where(path)}structured array lacks fields {missing} (has {list(arr.dtype.names)})")
+        return found
+    if arr.ndim == 2 and arr.shape[1] == 4:
+        order = columns or "txyp"
+        if sorted(order) != ["p", "t", "x", "y"]:
+            raise RecordingError(f"columns must be a permutation of 'txyp', got {order!r}")
+        return {c: arr[:, i] for i, c in enumerate(order)}
+    raise RecordingError(
+        f"{where(path)}expected a structured array (x, y, t, p) or an [N, 4] array, found {arr.dtype} {arr.shape}"
+    )
+
+
+def _camera_events(fields, path, camera, t_unit):
+    t = np.asarray(fields["t"])
+    if t.ndim != 1 or t.dtype.kind not in "iuf":
+        raise RecordingError(f"{where(path)}camera '{camera}': field 't' must be 1-D numbers, found {t.dtype} {t.shape}")
+    unit = t_unit or _detect_unit(t, t.dtype.kind == "f")
+    x, y, p = (np.asarray(fields[k]) for k in "xyp")
+    for k, v in (("x", x), ("y", y), ("p", p)):
+        if v.dtype.kind not in "iufb" or v.ndim != 1:
+            raise RecordingError(f"{where(path)}camera '{camera}': field '{k}' must be 1-D numbers, found {v.dtype}")
+    return _build_events(x, y, _to_us(t, unit, path), p, path, camera), unit
+
+
+def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, columns: str | None = None,
+                       camera: str = "events") -> FileRecording:
+    """Read a ``.npy`` (one camera) or ``.npz`` (one or several cameras); never unpickles."""
+    path = Path(path)
+    try:
+        loaded = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise RecordingError(f"{where(path)}not a readable .npy/.npz file (truncated or corrupted?): {exc}") from None
+    if isinstance(loaded, np.ndarray):
+        events, unit = _camera_events(_fields_of(loaded, path, columns), path, camera, t_unit)
+        size = resolve_sensor_size(path, None, sensor_size, _guess([events]))
+        return FileRecording(path, [ArraySource(camera, events, *size, path=path)], format="npy", t_unit=unit)
+    try:
+        with loaded as z:
+            data = {k: z[k] for k in z.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise RecordingError(f"{where(path)}corrupted .npz member: {exc}") from None
+    cams = []
+    if all(k in data for k in "xytp"):
+        cams.append(("", camera))
+    prefixed = sorted({k.split("/", 1)[0] for k in data if "/" in k})
+    for c in prefixed:
+        if all(f"{c}/{k}" in data for k in "xytp"):
+            cams.append((f"{c}/", c))
+    if not cams:
+        raise RecordingError(f"{where(path)}.npz needs arrays x, y, t, p or <camera>/x ...; it has {sorted(data)}")
+    order = data.get("cameras")
+    if order is not None:
+        names = [str(n) for n in np.atleast_1d(order)]
+        cams.sort(key=lambda c: names.index(c[1]) if c[1] in names else len(names))
+    t_off = data.get("t_offset_us")
+    t_off = 0 if t_off is None else int(np.asarray(t_off).reshape(-1)[0])
+    sources, units, all_events = [], set(), []
+    for prefix, name in cams:
+        events, unit = _camera_events({k: data[prefix + k] for k in "xytp"}, path, name, t_unit)
+        units.add(unit)
+        all_events.append((prefix, name, events))
+    for prefix, name, events in all_events:
+        stored = None
+        if prefix + "width" in data and prefix + "height" in data:
+            stored = (int(np.asarray(data[prefix + "width"]).reshape(-1)[0]),
+                      int(np.asarray(data[prefix + "height"]).reshape(-1)[0]))
+        size = resolve_sensor_size(path, stored, sensor_size, _guess([e for _, _, e in all_events]),
+                                   stored_from="its width/height arrays")
+        sources.append(ArraySource(name, events, *size, t_offset_us=t_off, path=path))
+    return FileRecording(path, sources, format="npz", t_unit="/".join(sorted(units)))
+
+
+def write_npz(path, streams: Mapping[str, EventStream] | EventStream, *, t_offset_us: int = 0,
+              compressed: bool = True) -> None:
+    """Write streams to ``.npz``: ``<camera>/x, y, t, p, width, height`` plus ``cameras`` and ``t_offset_us``."""
+    if isinstance(streams, EventStream):
+        streams = {"events": streams}
+    if not isinstance(streams, Mapping) or not streams or not all(isinstance(s, EventStream) for s in streams.values()):
+        raise RecordingError("streams must be an EventStream or a non-empty mapping of camera -> EventStream")
+    arrays = {"cameras": np.array(list(streams)), "t_offset_us": np.int64(t_offset_us)}
+    for cam, s in streams.items():
+        if "/" in cam:
+            raise RecordingError(f"camera name {cam!r} must not contain '/'")
+        arrays.update({f"{cam}/x": s.x, f"{cam}/y": s.y, f"{cam}/t": s.t, f"{cam}/p": s.p,
+                       f"{cam}/width": np.int64(s.width), f"{cam}/height": np.int64(s.height)})
+    (np.savez_compressed if compressed else np.savez)(path, **arrays)
