@@ -86,7 +86,8 @@ def test_arrays_are_read_only_copies():
 )
 def test_bad_values_raise_named_errors(change, message):
     K = np.array([[300.0, 0.0, 170.0], [0.0, 300.0, 130.0], [0.0, 0.0, 1.0]])
-    base = dict(K_left=K, dist_left=np.zeros(5), K_right=K, dist_right=np.zeros(5), R=np.eye(3), T=[-0.06, 0, 0], width=346, height=260)
+    base = dict(K_left=K, dist_left=np.zeros(5), K_right=K, dist_right=np.zeros(5), R=np.eye(3), T=[-0.06, 0, 0],
+                width=346, height=260)
     base.update(change)
     with pytest.raises(CalibrationError, match=message):
         StereoCalibration(**base)
