@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -51,15 +52,20 @@ def make_stream(n: int, seed: int) -> EventStream:
     )
 
 
-def median_seconds(func, repeats: int, setup=None) -> float:
-    """Median wall time of ``func(setup())`` (setup, e.g. a copy, is not timed)."""
+class Timing(NamedTuple):
+    median: float  # seconds
+    best: float  # fastest run, printed beside the median (telling on a loaded machine)
+
+
+def timed(func, repeats: int, setup=None) -> Timing:
+    """Wall times of ``func(setup())`` (setup, e.g. a copy, is not timed)."""
     times = []
     for _ in range(repeats):
         arg = setup() if setup else None
         t0 = time.perf_counter()
         func(arg)
         times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return Timing(statistics.median(times), min(times))
 
 
 # ----------------------------------------------------------------------------- record access
@@ -88,7 +94,7 @@ def access_patterns(stream: EventStream, repeats: int) -> list[tuple[str, float]
     rows = []
     for name, f in variants.items():
         f(np.zeros((2, HEIGHT, WIDTH), np.float32))  # compile
-        sec = median_seconds(f, repeats, setup=lambda: np.zeros((2, HEIGHT, WIDTH), np.float32))
+        sec = timed(f, repeats, setup=lambda: np.zeros((2, HEIGHT, WIDTH), np.float32)).median
         rows.append((name, n / sec / 1e6))
     return rows
 
@@ -143,12 +149,12 @@ def main(argv=None) -> None:
     peer_of = {"count_image": "ToFrame", f"voxel_grid(B={NUM_BINS})": "ToVoxelGrid", "time_surface": "ToTimesurface"}
 
     rows = []
-    base_sec = median_seconds(lambda _: numpy_bincount(stream), args.repeats)
+    base_sec = timed(lambda _: numpy_bincount(stream), args.repeats)
     rows.append(("numpy bincount count image", 1, base_sec))
     arr, tonic = tonic_peers(stream)
     peer_sec = {}
     for name, transform in tonic.items():
-        peer_sec[name] = median_seconds(transform, args.tonic_repeats, setup=arr.copy)
+        peer_sec[name] = timed(transform, args.tonic_repeats, setup=arr.copy)
         rows.append((f"tonic {name}", 1, peer_sec[name]))
 
     ours_sec = {}
@@ -160,24 +166,24 @@ def main(argv=None) -> None:
         numba.set_num_threads(threads)
         for name, f in ours.items():
             f(None)  # JIT warm-up (and first-touch of the cache) for this thread count
-            ours_sec[name, threads] = median_seconds(f, args.repeats)
+            ours_sec[name, threads] = timed(f, args.repeats)
             rows.append((name, threads, ours_sec[name, threads]))
         # batched: 20 bins of 50 ms in one call
         times = np.arange(1, 21) * 50_000
         f = lambda _: count_image(stream, times_us=times, window_us=50_000)
         f(None)
-        rows.append(("count_image, 20 bins of 50 ms", threads, median_seconds(f, args.repeats)))
+        rows.append(("count_image, 20 bins of 50 ms", threads, timed(f, args.repeats)))
     numba.set_num_threads(before)
 
-    print(f"\n{'method':34s} {'thr':>3s} {'median ms':>10s} {'Mev/s':>8s}  ratio")
-    for name, threads, sec in rows:
-        mevs = n / sec / 1e6
+    print(f"\n{'method':34s} {'thr':>3s} {'median ms':>10s} {'Mev/s':>8s} {'best Mev/s':>10s}  median ratio")
+    for name, threads, tm in rows:
         ratio = ""
         if name in peer_of:
-            ratio = f"{peer_sec[peer_of[name]] / sec:6.1f}x tonic {peer_of[name]}"
+            ratio = f"{peer_sec[peer_of[name]].median / tm.median:6.1f}x tonic {peer_of[name]}"
         if name == "count_image":
-            ratio += f", {base_sec / sec:.1f}x numpy bincount"
-        print(f"{name:34s} {threads:3d} {sec * 1e3:10.2f} {mevs:8.1f}  {ratio}")
+            ratio += f", {base_sec.median / tm.median:.1f}x numpy bincount"
+        print(f"{name:34s} {threads:3d} {tm.median * 1e3:10.2f} {n / tm.median / 1e6:8.1f} "
+              f"{n / tm.best / 1e6:10.1f}  {ratio}")
 
     print("\nrecord access for a count kernel (1 thread):")
     numba.set_num_threads(1)
@@ -186,14 +192,14 @@ def main(argv=None) -> None:
     numba.set_num_threads(before)
 
     if ("count_image", 1) in ours_sec:
-        c1 = ours_sec["count_image", 1]
-        vx = ours_sec[f"voxel_grid(B={NUM_BINS})", 1]
-        ts = ours_sec["time_surface", 1]
-        print("\nbars (one thread):")
+        c1 = ours_sec["count_image", 1].median
+        vx = ours_sec[f"voxel_grid(B={NUM_BINS})", 1].median
+        ts = ours_sec["time_surface", 1].median
+        print("\nbars (one thread, medians):")
         print(f"  count image >= 300 Mev/s: {n / c1 / 1e6:.0f} Mev/s")
-        print(f"  count image >= 15x tonic ToFrame: {peer_sec['ToFrame'] / c1:.1f}x")
-        print(f"  voxel grid >= 5x tonic ToVoxelGrid: {peer_sec['ToVoxelGrid'] / vx:.1f}x")
-        print(f"  time surface >= 5x tonic ToTimesurface: {peer_sec['ToTimesurface'] / ts:.1f}x")
+        print(f"  count image >= 15x tonic ToFrame: {peer_sec['ToFrame'].median / c1:.1f}x")
+        print(f"  voxel grid >= 5x tonic ToVoxelGrid: {peer_sec['ToVoxelGrid'].median / vx:.1f}x")
+        print(f"  time surface >= 5x tonic ToTimesurface: {peer_sec['ToTimesurface'].median / ts:.1f}x")
 
 
 if __name__ == "__main__":

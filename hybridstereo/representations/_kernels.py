@@ -243,15 +243,14 @@ def decay_from_last_time(last, t_ref_us, tau_us, out):
     nb = last.shape[0]
     flat_last = last.reshape((nb, -1))
     flat_out = out.reshape((nb, -1))
-    npx = flat_last.shape[1]
-    for r in prange(nb * npx):
-        b = r // npx
-        k = r % npx
-        t = flat_last[b, k]
-        if t == NO_TIME:
-            flat_out[b, k] = np.float32(0.0)
-        else:
-            flat_out[b, k] = np.float32(np.exp(-np.float64(t_ref_us[b] - t) / tau_us))
+    for b in prange(nb):
+        t_ref = t_ref_us[b]
+        for k in range(flat_last.shape[1]):
+            t = flat_last[b, k]
+            if t == NO_TIME:
+                flat_out[b, k] = np.float32(0.0)
+            else:
+                flat_out[b, k] = np.float32(np.exp(-np.float64(t_ref - t) / tau_us))
 
 
 @njit(parallel=True, **_OPTS)
@@ -260,12 +259,10 @@ def sae_from_last_time(last, out):
     nb = last.shape[0]
     flat_last = last.reshape((nb, -1))
     flat_out = out.reshape((nb, -1))
-    npx = flat_last.shape[1]
-    for r in prange(nb * npx):
-        b = r // npx
-        k = r % npx
-        t = flat_last[b, k]
-        flat_out[b, k] = np.nan if t == NO_TIME else np.float64(t)
+    for b in prange(nb):
+        for k in range(flat_last.shape[1]):
+            t = flat_last[b, k]
+            flat_out[b, k] = np.nan if t == NO_TIME else np.float64(t)
 
 
 # ----------------------------------------------------------------------------- event stack
