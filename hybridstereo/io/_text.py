@@ -255,19 +255,20 @@ def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, col
                        camera: str = "events") -> FileRecording:
     """Read a ``.npy`` (one camera) or ``.npz`` (one or several cameras); never unpickles."""
     path = Path(path)
+    # numpy leaks its own file handle when a damaged zip fails to open, so we own the handle
     try:
-        loaded = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        with open(path, "rb") as fh:
+            loaded = np.load(fh, allow_pickle=False)
+            if isinstance(loaded, np.lib.npyio.NpzFile):
+                with loaded as z:
+                    loaded = {k: z[k] for k in z.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise RecordingError(f"{where(path)}not a readable .npy/.npz file (truncated or corrupted?): {exc}") from None
     if isinstance(loaded, np.ndarray):
         events, unit = _camera_events(_fields_of(loaded, path, columns), path, camera, t_unit)
         size = resolve_sensor_size(path, None, sensor_size, _guess([events]))
         return FileRecording(path, [ArraySource(camera, events, *size, path=path)], format="npy", t_unit=unit)
-    try:
-        with loaded as z:
-            data = {k: z[k] for k in z.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise RecordingError(f"{where(path)}corrupted .npz member: {exc}") from None
+    data = loaded
     cams = []
     if all(k in data for k in "xytp"):
         cams.append(("", camera))
