@@ -1,0 +1,387 @@
+"""Numba kernels of the classical track (census SGM, reconstruction, demodulation).
+
+Every kernel takes checked, C-contiguous, typed arrays and writes into preallocated
+outputs; the plain NumPy references in :mod:`._reference` define what they compute and
+the tests compare the two.
+
+Layouts: census codes ``[H, W]`` uint64; matching costs ``[H, W, D]`` uint8 (Hamming
+distance of the left code at x and the right code at x - d; ``n_bits`` where x - d < 0);
+aggregated costs ``[H, W, D]`` uint16 (sum over paths); path costs are in
+uint16 buffers with a large sentinel at d = -1 and d = D.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import types
+from numba.extending import intrinsic
+
+_SENTINEL = np.uint16(0x7FFF)  # path cost outside [0, D); + P1 (<= 1000) fits uint16
+_ROWS = 4  # rows swept together by the horizontal pass (hides the path recurrence latency)
+
+
+@intrinsic
+def _popcount64(typingctx, value):
+    """Population count of a uint64 (LLVM ctpop; vectorises to VPOPCNTQ where present)."""
+    sig = types.uint64(types.uint64)
+
+    def codegen(context, builder, signature, args):
+        return builder.ctpop(args[0])
+
+    return sig, codegen
+
+
+# ----------------------------------------------------------------------------- census
+@nb.njit(parallel=True, cache=True)
+def census_kernel(img, win_h, win_w, use_mean, out):
+    """Census codes of a uint8 image (replicated border).
+
+    Bit k (row-major over the window, centre skipped) is 1 when the neighbour is
+    brighter than the reference: the centre pixel (``use_mean=False``) or the window
+    mean (``use_mean=True``, compared as ``n·I > sum`` in integers).
+    """
+    h, w = img.shape
+    ry = win_h // 2
+    rx = win_w // 2
+    n = np.int32(win_h * win_w)
+    wp = w + 2 * rx
+    pad = np.empty((h + 2 * ry, wp), np.int32)
+    for yp in nb.prange(h + 2 * ry):
+        y = min(max(yp - ry, 0), h - 1)
+        for xp in range(wp):
+            pad[yp, xp] = np.int32(img[y, min(max(xp - rx, 0), w - 1)])
+    for y in nb.prange(h):
+        ref = np.empty(w, np.int32)
+        code = np.zeros(w, np.uint64)
+        scaled = np.empty(wp, np.int32)
+        if use_mean:
+            col = np.zeros(wp, np.int32)
+            for dy in range(win_h):
+                src = pad[y + dy]
+                for xp in range(wp):
+                    col[xp] += src[xp]
+            for x in range(w):
+                ref[x] = col[x]
+            for dx in range(1, win_w):
+                for x in range(w):
+                    ref[x] += col[x + dx]
+        else:
+            src = pad[y + ry]
+            for x in range(w):
+                ref[x] = src[x + rx]
+        scale = n if use_mean else np.int32(1)
+        for dy in range(win_h):
+            src = pad[y + dy]
+            for xp in range(wp):
+                scaled[xp] = src[xp] * scale
+            for dx in range(win_w):
+                if dy == ry and dx == rx:
+                    continue
+                for x in range(w):
+                    bit = np.uint64(1) if scaled[x + dx] > ref[x] else np.uint64(0)
+                    code[x] = (code[x] << np.uint64(1)) | bit
+        for x in range(w):
+            out[y, x] = code[x]
+
+
+@nb.njit(cache=True, inline="always")
+def _cost_row(cl, cr, y, n_disp, n_bits, cost):
+    """Hamming costs of row y into ``cost[W, D]`` (uint8)."""
+    w = cl.shape[1]
+    yu = np.uint64(y)
+    for xs in range(w):
+        x = np.uint64(xs)
+        c0 = cl[yu, x]
+        dmax = min(n_disp, xs + 1)
+        row = cost[x]
+        for d in range(dmax):
+            row[d] = np.uint8(_popcount64(c0 ^ cr[yu, np.uint64(xs - d)]))
+        for d in range(dmax, n_disp):
+            row[d] = np.uint8(n_bits)
+
+
+@nb.njit(cache=True)
+def cost_volume_kernel(cl, cr, n_disp, n_bits, cost):
+    """Full cost volume ``cost[H, W, D]`` (used by tests and the 8-path variant)."""
+    for y in range(cl.shape[0]):
+        _cost_row(cl, cr, y, n_disp, n_bits, cost[y])
+
+
+def _make_path_step(accumulate: bool):
+    """SGM recurrence step that adds to (``accumulate``) or sets the aggregate.
+
+    The flag is a compile-time constant of the returned kernel: a run-time branch in
+    the d loop stops LLVM from vectorising it (measured 40x slower).
+    """
+
+    @nb.njit(cache=True, inline="always")
+    def step(cost, prev, cur, acc, p1, p2, n_disp):
+        """One step along a path; returns min_d of the new path costs.
+
+        ``prev``/``cur`` are uint16 ``[D + 3]``: path costs at 1..D, the sentinel
+        ``_SENTINEL`` at 0 and D + 1, and the minimum over d at D + 2. Path costs stay
+        below 62 + P2 (<= 4062), so uint16 arithmetic never wraps.
+        """
+        minprev = prev[n_disp + 2]
+        q1 = np.uint16(p1)
+        base = np.uint16(minprev + np.uint16(p2))
+        mn = np.uint16(0x7FFF)
+        for d in range(n_disp):
+            m = min(min(prev[d + 1], np.uint16(prev[d] + q1)), min(np.uint16(prev[d + 2] + q1), base))
+            v = np.uint16(np.uint16(m - minprev) + np.uint16(cost[d]))
+            cur[d + 1] = v
+            if accumulate:
+                acc[d] = np.uint16(acc[d] + v)
+            else:
+                acc[d] = v
+            mn = min(mn, v)
+        cur[n_disp + 2] = mn
+        return mn
+
+    return step
+
+
+_path_step_set = _make_path_step(False)
+_path_step_add = _make_path_step(True)
+
+
+@nb.njit(cache=True, inline="always")
+def _path_start(cost, cur, acc, n_disp):
+    """First step of a path (no predecessor): the path cost is the matching cost."""
+    mn = np.uint16(0x7FFF)
+    for d in range(n_disp):
+        v = np.uint16(cost[d])
+        cur[d + 1] = v
+        acc[d] = np.uint16(acc[d] + v)
+        mn = min(mn, v)
+    cur[0] = _SENTINEL
+    cur[n_disp + 1] = _SENTINEL
+    cur[n_disp + 2] = mn
+    return mn
+
+
+@nb.njit(cache=True, inline="always")
+def _reset_path(buf, n_disp):
+    buf[0] = _SENTINEL
+    buf[n_disp + 1] = _SENTINEL
+    for d in range(1, n_disp + 1):
+        buf[d] = 0
+    buf[n_disp + 2] = 0
+
+
+@nb.njit(cache=True, inline="always")
+def _p2_at(img, y, x, yp, xp, p2_lut):
+    a = np.int32(img[y, x])
+    b = np.int32(img[yp, xp])
+    return p2_lut[abs(a - b)]
+
+
+@nb.njit(parallel=True, cache=True)
+def horizontal_pass_kernel(cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg):
+    """Costs of every row plus the left→right and right→left paths (``agg`` = their sum).
+
+    Groups of ``_ROWS`` rows run in parallel; inside a group the rows advance together
+    so that the independent recurrences overlap.
+    """
+    h, w = cl.shape
+    n_groups = (h + _ROWS - 1) // _ROWS
+    for g in nb.prange(n_groups):
+        y0 = g * _ROWS
+        rows = min(_ROWS, h - y0)
+        prev = np.empty((_ROWS, n_disp + 3), np.uint16)
+        cur = np.empty((_ROWS, n_disp + 3), np.uint16)
+        for r in range(rows):
+            _cost_row(cl, cr, y0 + r, n_disp, n_bits, cost[y0 + r])
+            _reset_path(prev[r], n_disp)
+            _reset_path(cur[r], n_disp)
+        for xs in range(w):
+            x = np.uint64(xs)
+            for r in range(rows):
+                y = np.uint64(y0 + r)
+                p2 = p2_lut[0] if xs == 0 else _p2_at(img, y, x, y, np.uint64(xs - 1), p2_lut)
+                _path_step_set(cost[y, x], prev[r], cur[r], agg[y, x], p1, p2, n_disp)
+            prev, cur = cur, prev
+        for r in range(rows):
+            _reset_path(prev[r], n_disp)
+        for j in range(w):
+            xs = w - 1 - j
+            x = np.uint64(xs)
+            for r in range(rows):
+                y = np.uint64(y0 + r)
+                p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
+                _path_step_add(cost[y, x], prev[r], cur[r], agg[y, x], p1, p2, n_disp)
+            prev, cur = cur, prev
+
+
+@nb.njit(parallel=True, cache=True)
+def vertical_pass_kernel(img, n_disp, p1, p2_lut, cost, agg, n_blocks, bufs):
+    """Top→down and bottom→up paths added to ``agg``; column blocks run in parallel.
+
+    ``bufs`` is uint16 ``[2, W, D + 3]`` (previous and current path costs per column).
+    """
+    h, w = img.shape
+    bw = (w + n_blocks - 1) // n_blocks
+    for b in nb.prange(n_blocks):
+        x0 = b * bw
+        x1 = min(w, x0 + bw)
+        for direction in range(2):
+            prev = bufs[0]
+            cur = bufs[1]
+            for x in range(x0, x1):
+                _reset_path(prev[x], n_disp)
+                _reset_path(cur[x], n_disp)
+            for i in range(h):
+                # unsigned indices: LLVM then drops negative-index wraparound and vectorises
+                y = np.uint64(i if direction == 0 else h - 1 - i)
+                yp = np.uint64(i - 1 if direction == 0 else h - i)
+                for xs in range(x0, x1):
+                    x = np.uint64(xs)
+                    p2 = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
+                    _path_step_add(cost[y, x], prev[x], cur[x], agg[y, x], p1, p2, n_disp)
+                prev, cur = cur, prev
+
+
+@nb.njit(parallel=True, cache=True)
+def diagonal_pass_kernel(img, n_disp, p1, p2_lut, cost, agg, bufs):
+    """Vertical and both diagonal paths, downwards then upwards (8-path mode).
+
+    Rows are swept in order; the columns of one row run in parallel. ``bufs`` is
+    uint16 ``[2, 3, W, D + 3]`` (previous/current row for the three directions).
+    """
+    h, w = img.shape
+    for direction in range(2):
+        prev = bufs[0]
+        cur = bufs[1]
+        for k in range(3):
+            for x in range(w):
+                _reset_path(prev[k, x], n_disp)
+        for i in range(h):
+            y = np.uint64(i if direction == 0 else h - 1 - i)
+            yp = np.uint64(i - 1 if direction == 0 else h - i)
+            for xs in nb.prange(w):
+                x = np.uint64(xs)
+                for k in range(3):
+                    xp = xs - (k - 1)
+                    if i == 0 or xp < 0 or xp >= w:
+                        _path_start(cost[y, x], cur[k, x], agg[y, x], n_disp)
+                    else:
+                        p2 = _p2_at(img, y, x, yp, np.uint64(xp), p2_lut)
+                        _path_step_add(cost[y, x], prev[k, np.uint64(xp)], cur[k, x], agg[y, x], p1, p2, n_disp)
+            prev, cur = cur, prev
+
+
+# ----------------------------------------------------------------------------- selection
+@nb.njit(parallel=True, cache=True)
+def select_kernel(agg, n_disp, uniqueness, lr_max_diff, subpixel, disp, conf, right_min):
+    """Winner-take-all with uniqueness, left-right check and sub-pixel parabola.
+
+    ``disp`` (float32, NaN = rejected) and ``conf`` (float32 in [0, 1]) are ``[H, W]``;
+    ``right_min`` is a uint16 ``[H, W]`` scratch buffer: the right view's best cost
+    ``min_d agg[y, xr + d, d]``. The winner is the smallest d of minimum cost. A
+    pixel passes the left-right check when the right view's minimum at
+    ``xr = x - d`` is attained within ``lr_max_diff`` of d. Confidence is the
+    uniqueness margin ``1 - best/second`` (second best taken outside d ± 1), 0 where
+    the pixel is rejected. All minima are plain uint16 reductions (they vectorise).
+    """
+    h, w, _ = agg.shape
+    for y in nb.prange(h):
+        a = agg[y]
+        rm = right_min[y]
+        if lr_max_diff >= 0:
+            for xr in range(w):
+                rm[xr] = np.uint16(0xFFFF)
+            for xs in range(w):
+                s = a[np.uint64(xs)]
+                for d in range(min(n_disp, xs + 1)):
+                    xr = np.uint64(xs - d)
+                    rm[xr] = min(rm[xr], s[d])
+        for xs in range(w):
+            dm = min(n_disp, xs + 1)
+            s = a[np.uint64(xs)]
+            best = np.uint16(0xFFFF)
+            for d in range(dm):
+                best = min(best, s[d])
+            bd = n_disp
+            for d in range(dm):
+                bd = min(bd, d if s[d] == best else n_disp)
+            second = np.uint16(0xFFFF)
+            for d in range(dm):
+                second = min(second, s[d] if (d < bd - 1 or d > bd + 1) else np.uint16(0xFFFF))
+            if bd < 2 and bd + 2 >= dm:
+                margin = 1.0  # no disparity outside best ± 1
+            elif second == 0:
+                margin = 0.0
+            else:
+                margin = 1.0 - np.float64(best) / np.float64(second)
+            ok = dm > 1 and margin > uniqueness
+            if ok and lr_max_diff >= 0:
+                xr = xs - bd
+                lo = max(0, bd - lr_max_diff)
+                hi = min(min(n_disp, w - xr) - 1, bd + lr_max_diff)
+                near = np.uint16(0xFFFF)
+                for d in range(lo, hi + 1):
+                    near = min(near, a[np.uint64(xr + d), np.uint64(d)])
+                ok = near == rm[np.uint64(xr)]
+            if not ok:
+                disp[y, xs] = np.nan
+                conf[y, xs] = 0.0
+                continue
+            value = np.float32(bd)
+            if subpixel and 0 < bd < dm - 1:
+                c0 = np.float64(s[bd - 1])
+                c1 = np.float64(s[bd])
+                c2 = np.float64(s[bd + 1])
+                den = c0 - 2.0 * c1 + c2
+                if den > 0:
+                    value = np.float32(bd + 0.5 * (c0 - c2) / den)
+            disp[y, xs] = value
+            conf[y, xs] = np.float32(margin)
+
+
+@nb.njit(cache=True)
+def speckle_kernel(disp, max_size, max_diff, labels, pending, members):
+    """Set to NaN the 4-connected regions (|Δd| ≤ ``max_diff``) smaller than ``max_size``.
+
+    ``labels`` (int32 ``[H, W]``), ``pending`` and ``members`` (int32 ``[H·W]``) are
+    scratch buffers. Returns the number of pixels removed.
+    """
+    h, w = disp.shape
+    labels[:, :] = 0
+    removed = 0
+    n_label = 0
+    for y0 in range(h):
+        for x0 in range(w):
+            if labels[y0, x0] != 0 or np.isnan(disp[y0, x0]):
+                continue
+            n_label += 1
+            labels[y0, x0] = n_label
+            pending[0] = y0 * w + x0
+            top = 1
+            count = 0
+            while top > 0:
+                top -= 1
+                idx = pending[top]
+                members[count] = idx
+                count += 1
+                y = idx // w
+                x = idx - y * w
+                dv = disp[y, x]
+                for k in range(4):
+                    yy = y + (1 if k == 0 else (-1 if k == 1 else 0))
+                    xx = x + (1 if k == 2 else (-1 if k == 3 else 0))
+                    if yy < 0 or yy >= h or xx < 0 or xx >= w or labels[yy, xx] != 0:
+                        continue
+                    nv = disp[yy, xx]
+                    if np.isnan(nv) or abs(nv - dv) > max_diff:
+                        continue
+                    labels[yy, xx] = n_label
+                    pending[top] = yy * w + xx
+                    top += 1
+            if count < max_size:
+                removed += count
+                for i in range(count):
+                    idx = members[i]
+                    y = idx // w
+                    disp[y, idx - y * w] = np.nan
+    return removed

@@ -1,0 +1,147 @@
+"""Census SGM matcher: kernels against the NumPy references, known answers, input checks."""
+
+import numpy as np
+import pytest
+
+import hybridstereo
+from hybridstereo import ShapeError
+from hybridstereo.classical import (CensusMatcher, CensusSettings, ClassicalError, census_sgm, census_transform,
+                                    hamming_cost_volume)
+from hybridstereo.classical import _kernels as K
+from hybridstereo.classical import _reference as ref
+from hybridstereo.classical._census import WINDOWS
+
+
+def _texture(rng, shape, levels=255):
+    return (rng.random(shape) * levels).astype(np.uint8)
+
+
+@pytest.mark.parametrize("window", sorted(WINDOWS))
+@pytest.mark.parametrize("reference", ["mean", "center"])
+def test_census_matches_reference(rng, window, reference):
+    img = _texture(rng, (17, 23), levels=6)  # few levels: many ties exercise the strict comparison
+    win_h, win_w = WINDOWS[window]
+    expected = ref.census_reference(img, win_h, win_w, reference == "mean")
+    np.testing.assert_array_equal(census_transform(img, window=window, reference=reference), expected)
+
+
+def test_census_flat_image_is_zero():
+    assert not census_transform(np.full((9, 11), 7, np.uint8)).any()
+
+
+def test_cost_volume_matches_reference(rng):
+    cl = rng.integers(0, 2**62, (6, 30), dtype=np.uint64)
+    cr = rng.integers(0, 2**62, (6, 30), dtype=np.uint64)
+    np.testing.assert_array_equal(hamming_cost_volume(cl, cr, max_disp=12, n_bits=62),
+                                  ref.cost_volume_reference(cl, cr, 12, 62))
+
+
+@pytest.mark.parametrize("paths", [4, 8])
+@pytest.mark.parametrize("p2_gradient", [0.0, 8.0])
+def test_aggregation_matches_reference(rng, paths, p2_gradient):
+    s = CensusSettings(max_disp=9, window="5x5", paths=paths, P1=3, P2=40, p2_gradient=p2_gradient)
+    left = _texture(rng, (11, 19))
+    right = _texture(rng, (11, 19))
+    m = CensusMatcher(s)
+    agg = m.aggregate(left, right).copy()
+    cl = ref.census_reference(left, 5, 5, True)
+    cr = ref.census_reference(right, 5, 5, True)
+    cost = ref.cost_volume_reference(cl, cr, 9, s.n_bits)
+    expected = ref.aggregate_reference(cost, left, 3, s.p2_table(), paths)
+    np.testing.assert_array_equal(agg.astype(np.int64), expected)
+
+
+@pytest.mark.parametrize("lr", [-1, 0, 1])
+def test_selection_matches_reference(rng, lr):
+    agg = rng.integers(0, 60, (5, 21, 10)).astype(np.uint16)
+    agg[:, :, 4] = rng.integers(0, 5, (5, 21))  # a clear winner at d = 4 for most pixels
+    disp = np.empty((5, 21), np.float32)
+    conf = np.empty((5, 21), np.float32)
+    K.select_kernel(agg, 10, 0.1, lr, True, disp, conf, np.empty((5, 21), np.uint16))
+    d_ref, c_ref = ref.select_reference(agg, 10, 0.1, lr, True)
+    np.testing.assert_array_equal(np.isnan(disp), np.isnan(d_ref))
+    np.testing.assert_allclose(disp, d_ref, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(conf, c_ref, rtol=0, atol=1e-6)
+    assert np.isfinite(disp).any() and np.isnan(disp).any()
+
+
+def test_speckle_matches_reference(rng):
+    disp = rng.integers(0, 4, (20, 25)).astype(np.float32)
+    disp[rng.random((20, 25)) < 0.2] = np.nan
+    expected = ref.speckle_reference(disp, 6, 0.0)
+    out = disp.copy()
+    removed = K.speckle_kernel(out, 6, np.float32(0.0), np.empty((20, 25), np.int32), np.empty(500, np.int32),
+                               np.empty(500, np.int32))
+    np.testing.assert_array_equal(out, expected)
+    assert removed == np.isnan(expected).sum() - np.isnan(disp).sum() > 0
+
+
+def test_known_shift_is_recovered(rng):
+    left = _texture(rng, (40, 90))
+    right = np.roll(left, -7, axis=1)  # right pixel x - 7 sees left pixel x
+    d, c = census_sgm(left, right, max_disp=24, return_confidence=True)
+    inner = d[:, 30:85]
+    assert np.isfinite(inner).mean() > 0.95
+    err = np.abs(inner[np.isfinite(inner)] - 7.0)
+    assert err.max() < 0.2 and err.mean() < 0.02  # integer shift: parabola refinement stays near 7
+    assert ((c >= 0) & (c <= 1)).all() and (c[np.isnan(d)] == 0).all()
+
+
+def test_slanted_plane_events_davis_size(slanted_pair):
+    from hybridstereo import representations as rep
+
+    left, right, gt = slanted_pair
+    truth = hybridstereo.synthetic.slanted_plane_disparity()
+    d = hybridstereo.census_sgm(left, right, times_us=[50_000], window_us=50_000, max_disp=64)
+    assert d.shape == (1, 260, 346) and d.dtype == np.float32
+    ok = np.isfinite(d[0])
+    assert ok.mean() > 0.85
+    assert np.abs(d[0][ok] - truth[ok]).mean() < 0.5
+    img = rep.to_single_channel(rep.count_image(left), mode="sum")
+    d2 = census_sgm(img, rep.to_single_channel(rep.count_image(right), mode="sum"), max_disp=64)
+    np.testing.assert_array_equal(d2, d[0])  # float bins go through the same normalisation
+
+
+def test_batch_and_no_mutation(rng):
+    left = _texture(rng, (3, 20, 40))
+    right = np.roll(left, -3, axis=2)
+    before = left.copy(), right.copy()
+    d = census_sgm(left, right, max_disp=8)
+    assert d.shape == (3, 20, 40)
+    np.testing.assert_array_equal(d[1], census_sgm(left[1], right[1], max_disp=8))
+    np.testing.assert_array_equal(left, before[0])
+    np.testing.assert_array_equal(right, before[1])
+
+
+def test_matcher_reuses_buffers_and_changes_shape(rng):
+    m = CensusMatcher(CensusSettings(max_disp=8))
+    a, b = _texture(rng, (20, 30)), _texture(rng, (20, 30))
+    first = m.compute(a, b)
+    m.compute(_texture(rng, (12, 16)), _texture(rng, (12, 16)))
+    np.testing.assert_array_equal(m.compute(a, b), first)
+
+
+def test_flat_images_give_no_answer():
+    flat = np.full((20, 40), 50, np.uint8)
+    assert np.isnan(census_sgm(flat, flat, max_disp=8)).all()
+
+
+@pytest.mark.parametrize("kwargs", [dict(max_disp=1), dict(window="3x3"), dict(paths=6), dict(P2=3, P1=5),
+                                    dict(uniqueness=1.0), dict(lr_max_diff=-2), dict(subpixel=1),
+                                    dict(speckle_range=-1.0), dict(P2=5000)])
+def test_settings_are_validated(kwargs):
+    with pytest.raises(ClassicalError):
+        CensusSettings(**kwargs)
+
+
+def test_bad_inputs():
+    with pytest.raises(ShapeError, match="right_bins"):
+        census_sgm(np.zeros((10, 20)), np.zeros((10, 21)))
+    with pytest.raises(ShapeError, match="left_bins"):
+        census_sgm(np.zeros((2, 3, 10, 20)), np.zeros((2, 3, 10, 20)))
+    with pytest.raises(ShapeError, match="NaN"):
+        census_sgm(np.full((10, 20), np.nan), np.zeros((10, 20)))
+    with pytest.raises(ShapeError, match="uint8"):
+        CensusMatcher().compute(np.zeros((10, 20)), np.zeros((10, 20)))
+    with pytest.raises(ShapeError, match="times_us"):
+        census_sgm(np.zeros((10, 20)), np.zeros((10, 20)), times_us=[1], window_us=1)
