@@ -1,7 +1,13 @@
-"""Classical track: OpenCV SGM, a Numba census SGM matcher, reconstruction, projector demodulation."""
+"""Classical track: OpenCV SGM, a Numba census SGM matcher, reconstruction, projector demodulation.
+
+Public functions take single-channel bins ``[H, W]`` / ``[N, H, W]`` (or event streams
+with ``times_us``/``window_us``) and return float32 disparity in px with NaN where
+there is no answer; ``return_confidence=True`` adds a confidence map in [0, 1].
+"""
 
 from ._census import CensusMatcher, CensusSettings, census_sgm, census_transform, hamming_cost_volume
-from ._inputs import ClassicalError
+from ._inputs import ClassicalError, bins_as_uint8
+from ._sgm import SGBMSettings, from_opencv_disparity, sgm
 
-__all__ = ["CensusMatcher", "CensusSettings", "ClassicalError", "census_sgm", "census_transform",
-           "hamming_cost_volume"]
+__all__ = ["CensusMatcher", "CensusSettings", "ClassicalError", "SGBMSettings", "bins_as_uint8", "census_sgm",
+           "census_transform", "from_opencv_disparity", "hamming_cost_volume", "sgm"]
