@@ -6,17 +6,16 @@ strided ``x``/``y``/``p`` fields first, see ``benchmarks/representations.py``)
 and on ``bounds``, an ``int64 [N, 2]`` array of ``[start, end)`` event indices,
 one row per output bin. Outputs are preallocated by the caller.
 
-Three drivers exist per accumulator:
+Two drivers exist per accumulator:
 
 * ``*_serial``: one thread, bins in turn (no parallel scheduling overhead);
-* ``*_bins``: ``prange`` over bins, each bin accumulated serially into its own
-  output slice (used when there are at least as many bins as threads, or one
-  thread);
-* ``*_chunks``: each bin split into ``chunks`` event ranges accumulated into
-  private buffers in parallel, then reduced (used for few, large bins).
+* ``*_parallel(..., chunks, out)``: ``prange`` over ``N × chunks`` tasks. With
+  ``chunks == 1`` each task is one bin written straight into its output slice
+  (many bins); with ``chunks > 1`` each bin is split into ``chunks`` event
+  ranges accumulated into private buffers, reduced afterwards (few, large bins).
 
-Both give identical results for integer-valued outputs; float sums (voxel grid)
-differ only by the rounding of the reduction order.
+All drivers give identical results for integer-valued outputs; float sums
+(voxel grid) differ only by the rounding of the reduction order.
 """
 
 from __future__ import annotations
@@ -28,6 +27,22 @@ from numba import njit, prange
 NO_TIME = np.iinfo(np.int64).min
 
 _OPTS = dict(cache=True, nogil=True)
+
+
+@njit(**_OPTS)
+def _task_range(bounds, task, chunks):
+    """(bin, first event, end event) of one parallel task."""
+    b = task // chunks
+    c = task % chunks
+    i0, i1 = bounds[b, 0], bounds[b, 1]
+    step = (i1 - i0 + chunks - 1) // chunks
+    a = min(i0 + c * step, i1)
+    return b, a, min(a + step, i1)
+
+
+@njit(**_OPTS)
+def _n_buffers(nb, chunks):
+    return nb * chunks if chunks > 1 else 0
 
 
 # ----------------------------------------------------------------------------- counts
@@ -46,31 +61,21 @@ def count_serial(ev, bounds, out):
 
 
 @njit(parallel=True, **_OPTS)
-def count_bins(ev, bounds, out):
-    for b in prange(bounds.shape[0]):
-        _count_range(ev, bounds[b, 0], bounds[b, 1], out[b])
-
-
-@njit(parallel=True, **_OPTS)
-def count_chunks(ev, bounds, chunks, out):
+def count_parallel(ev, bounds, chunks, out):
     nb = bounds.shape[0]
-    buf = np.zeros((nb * chunks,) + out.shape[1:], dtype=np.float32)
+    buf = np.zeros((_n_buffers(nb, chunks),) + out.shape[1:], dtype=np.float32)
     for task in prange(nb * chunks):
-        b = task // chunks
-        c = task % chunks
-        i0, i1 = bounds[b, 0], bounds[b, 1]
-        step = (i1 - i0 + chunks - 1) // chunks
-        a = min(i0 + c * step, i1)
-        _count_range(ev, a, min(a + step, i1), buf[task])
-    flat_out = out.reshape((nb, -1))
-    flat_buf = buf.reshape((nb, chunks, -1))
-    npx = flat_out.shape[1]
-    for b in range(nb):
-        for k in prange(npx):
-            s = np.float32(0.0)
+        b, a, e = _task_range(bounds, task, chunks)
+        if chunks == 1:
+            _count_range(ev, a, e, out[b])
+        else:
+            _count_range(ev, a, e, buf[task])
+    if chunks > 1:
+        flat_buf = buf.reshape((nb, chunks, -1))
+        flat_out = out.reshape((nb, -1))
+        for b in range(nb):
             for c in range(chunks):
-                s += flat_buf[b, c, k]
-            flat_out[b, k] = s
+                flat_out[b] += flat_buf[b, c]
 
 
 # ----------------------------------------------------------------------------- presence
@@ -89,31 +94,21 @@ def mark_serial(ev, bounds, out):
 
 
 @njit(parallel=True, **_OPTS)
-def mark_bins(ev, bounds, out):
-    for b in prange(bounds.shape[0]):
-        _mark_range(ev, bounds[b, 0], bounds[b, 1], out[b])
-
-
-@njit(parallel=True, **_OPTS)
-def mark_chunks(ev, bounds, chunks, out):
+def mark_parallel(ev, bounds, chunks, out):
     nb = bounds.shape[0]
-    buf = np.zeros((nb * chunks,) + out.shape[1:], dtype=np.uint8)
+    buf = np.zeros((_n_buffers(nb, chunks),) + out.shape[1:], dtype=np.uint8)
     for task in prange(nb * chunks):
-        b = task // chunks
-        c = task % chunks
-        i0, i1 = bounds[b, 0], bounds[b, 1]
-        step = (i1 - i0 + chunks - 1) // chunks
-        a = min(i0 + c * step, i1)
-        _mark_range(ev, a, min(a + step, i1), buf[task])
-    flat_out = out.reshape((nb, -1))
-    flat_buf = buf.reshape((nb, chunks, -1))
-    npx = flat_out.shape[1]
-    for b in range(nb):
-        for k in prange(npx):
-            m = np.uint8(0)
+        b, a, e = _task_range(bounds, task, chunks)
+        if chunks == 1:
+            _mark_range(ev, a, e, out[b])
+        else:
+            _mark_range(ev, a, e, buf[task])
+    if chunks > 1:
+        flat_buf = buf.reshape((nb, chunks, -1))
+        flat_out = out.reshape((nb, -1))
+        for b in range(nb):
             for c in range(chunks):
-                m |= flat_buf[b, c, k]
-            flat_out[b, k] = m
+                flat_out[b] |= flat_buf[b, c]
 
 
 @njit(parallel=True, **_OPTS)
@@ -151,47 +146,41 @@ def _voxel_range(ev, i0, i1, start_us, window_us, signed, dst):
 
 
 @njit(**_OPTS)
-def _voxel_bin(ev, bounds, starts_us, window_us, signed, b, out):
-    acc = np.zeros(out.shape[1:], dtype=np.float64)
-    _voxel_range(ev, bounds[b, 0], bounds[b, 1], starts_us[b], window_us[b], signed, acc)
-    o = out[b].reshape(-1)
-    a = acc.reshape(-1)
-    for k in range(a.size):
-        o[k] = np.float32(a[k])
+def _voxel_bin(ev, i0, i1, start_us, window_us, signed, dst):
+    """One whole bin: accumulate in float64, store float32 into dst [B, H, W]."""
+    acc = np.zeros(dst.shape, dtype=np.float64)
+    _voxel_range(ev, i0, i1, start_us, window_us, signed, acc)
+    flat_dst = dst.reshape(-1)
+    flat_acc = acc.reshape(-1)
+    for k in range(flat_acc.size):
+        flat_dst[k] = np.float32(flat_acc[k])
 
 
 @njit(**_OPTS)
 def voxel_serial(ev, bounds, starts_us, window_us, signed, out):
     for b in range(bounds.shape[0]):
-        _voxel_bin(ev, bounds, starts_us, window_us, signed, b, out)
+        _voxel_bin(ev, bounds[b, 0], bounds[b, 1], starts_us[b], window_us[b], signed, out[b])
 
 
 @njit(parallel=True, **_OPTS)
-def voxel_bins(ev, bounds, starts_us, window_us, signed, out):
-    for b in prange(bounds.shape[0]):
-        _voxel_bin(ev, bounds, starts_us, window_us, signed, b, out)
-
-
-@njit(parallel=True, **_OPTS)
-def voxel_chunks(ev, bounds, starts_us, window_us, signed, chunks, out):
+def voxel_parallel(ev, bounds, starts_us, window_us, signed, chunks, out):
     nb = bounds.shape[0]
-    buf = np.zeros((nb * chunks,) + out.shape[1:], dtype=np.float64)
+    buf = np.zeros((_n_buffers(nb, chunks),) + out.shape[1:], dtype=np.float64)
     for task in prange(nb * chunks):
-        b = task // chunks
-        c = task % chunks
-        i0, i1 = bounds[b, 0], bounds[b, 1]
-        step = (i1 - i0 + chunks - 1) // chunks
-        a = min(i0 + c * step, i1)
-        _voxel_range(ev, a, min(a + step, i1), starts_us[b], window_us[b], signed, buf[task])
-    flat_out = out.reshape((nb, -1))
-    flat_buf = buf.reshape((nb, chunks, -1))
-    npx = flat_out.shape[1]
-    for b in range(nb):
-        for k in prange(npx):
-            s = 0.0
-            for c in range(chunks):
-                s += flat_buf[b, c, k]
-            flat_out[b, k] = np.float32(s)
+        b, a, e = _task_range(bounds, task, chunks)
+        if chunks == 1:
+            _voxel_bin(ev, a, e, starts_us[b], window_us[b], signed, out[b])
+        else:
+            _voxel_range(ev, a, e, starts_us[b], window_us[b], signed, buf[task])
+    if chunks > 1:
+        flat_buf = buf.reshape((nb, chunks, -1))
+        flat_out = out.reshape((nb, -1))
+        for b in range(nb):
+            acc = flat_buf[b, 0].copy()
+            for c in range(1, chunks):
+                acc += flat_buf[b, c]
+            for k in range(acc.size):
+                flat_out[b, k] = np.float32(acc[k])
 
 
 # ----------------------------------------------------------------------------- last timestamp
@@ -210,31 +199,21 @@ def last_time_serial(ev, bounds, out):
 
 
 @njit(parallel=True, **_OPTS)
-def last_time_bins(ev, bounds, out):
-    for b in prange(bounds.shape[0]):
-        _last_time_range(ev, bounds[b, 0], bounds[b, 1], out[b])
-
-
-@njit(parallel=True, **_OPTS)
-def last_time_chunks(ev, bounds, chunks, out):
+def last_time_parallel(ev, bounds, chunks, out):
     nb = bounds.shape[0]
-    buf = np.full((nb * chunks,) + out.shape[1:], NO_TIME, dtype=np.int64)
+    buf = np.full((_n_buffers(nb, chunks),) + out.shape[1:], NO_TIME, dtype=np.int64)
     for task in prange(nb * chunks):
-        b = task // chunks
-        c = task % chunks
-        i0, i1 = bounds[b, 0], bounds[b, 1]
-        step = (i1 - i0 + chunks - 1) // chunks
-        a = min(i0 + c * step, i1)
-        _last_time_range(ev, a, min(a + step, i1), buf[task])
-    flat_out = out.reshape((nb, -1))
-    flat_buf = buf.reshape((nb, chunks, -1))
-    npx = flat_out.shape[1]
-    for b in range(nb):
-        for k in prange(npx):
-            m = NO_TIME
+        b, a, e = _task_range(bounds, task, chunks)
+        if chunks == 1:
+            _last_time_range(ev, a, e, out[b])
+        else:
+            _last_time_range(ev, a, e, buf[task])
+    if chunks > 1:
+        flat_buf = buf.reshape((nb, chunks, -1))
+        flat_out = out.reshape((nb, -1))
+        for b in range(nb):
             for c in range(chunks):
-                m = max(m, flat_buf[b, c, k])
-            flat_out[b, k] = m
+                np.maximum(flat_out[b], flat_buf[b, c], flat_out[b])
 
 
 @njit(parallel=True, **_OPTS)
@@ -302,6 +281,6 @@ def event_stack_serial(ev, bounds, out):
 
 
 @njit(parallel=True, **_OPTS)
-def event_stack_bins(ev, bounds, out):
+def event_stack_parallel(ev, bounds, out):
     for b in prange(bounds.shape[0]):
         _event_stack_bin(ev, bounds[b, 0], bounds[b, 1], out[b])

@@ -64,10 +64,8 @@ def count_image(stream, *, times_us=None, window_us=None) -> np.ndarray:
     how = plan(len(bins.bounds), _n_events(bins))
     if how == 0:
         K.count_serial(stream.events, bins.bounds, out)
-    elif how == 1:
-        K.count_bins(stream.events, bins.bounds, out)
     else:
-        K.count_chunks(stream.events, bins.bounds, how, out)
+        K.count_parallel(stream.events, bins.bounds, how, out)
     return finish(out, bins)
 
 
@@ -76,10 +74,8 @@ def _marks(stream, bins):
     how = plan(len(bins.bounds), _n_events(bins))
     if how == 0:
         K.mark_serial(stream.events, bins.bounds, out)
-    elif how == 1:
-        K.mark_bins(stream.events, bins.bounds, out)
     else:
-        K.mark_chunks(stream.events, bins.bounds, how, out)
+        K.mark_parallel(stream.events, bins.bounds, how, out)
     return out
 
 
@@ -168,10 +164,8 @@ def voxel_grid(stream, *, num_bins=5, times_us=None, window_us=None, signed=True
     how = plan(len(bins.bounds), _n_events(bins))
     if how == 0:
         K.voxel_serial(*args, out)
-    elif how == 1:
-        K.voxel_bins(*args, out)
     else:
-        K.voxel_chunks(*args, how, out)
+        K.voxel_parallel(*args, how, out)
     return finish(out, bins)
 
 
@@ -180,10 +174,8 @@ def _last_times(stream, bins):
     how = plan(len(bins.bounds), _n_events(bins))
     if how == 0:
         K.last_time_serial(stream.events, bins.bounds, out)
-    elif how == 1:
-        K.last_time_bins(stream.events, bins.bounds, out)
     else:
-        K.last_time_chunks(stream.events, bins.bounds, how, out)
+        K.last_time_parallel(stream.events, bins.bounds, how, out)
     return out
 
 
@@ -297,5 +289,5 @@ def event_stack(stream, *, num_stacks=10, num_events=None, times_us=None, window
     if numba.get_num_threads() <= 1 or bounds.shape[0] <= 1:  # a bin is one pass: no chunking
         K.event_stack_serial(stream.events, bounds, out)
     else:
-        K.event_stack_bins(stream.events, bounds, out)
+        K.event_stack_parallel(stream.events, bounds, out)
     return out if batched else out[0]
