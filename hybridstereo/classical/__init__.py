@@ -7,7 +7,9 @@ there is no answer; ``return_confidence=True`` adds a confidence map in [0, 1].
 
 from ._census import CensusMatcher, CensusSettings, census_sgm, census_transform, hamming_cost_volume
 from ._inputs import ClassicalError, bins_as_uint8
+from ._reconstruct import IntensityReconstructor, ReconstructionSettings, reconstruct, sgm_on_reconstruction
 from ._sgm import SGBMSettings, from_opencv_disparity, sgm
 
-__all__ = ["CensusMatcher", "CensusSettings", "ClassicalError", "SGBMSettings", "bins_as_uint8", "census_sgm",
-           "census_transform", "from_opencv_disparity", "hamming_cost_volume", "sgm"]
+__all__ = ["CensusMatcher", "CensusSettings", "ClassicalError", "IntensityReconstructor", "ReconstructionSettings",
+           "SGBMSettings", "bins_as_uint8", "census_sgm", "census_transform", "from_opencv_disparity",
+           "hamming_cost_volume", "reconstruct", "sgm", "sgm_on_reconstruction"]

@@ -385,3 +385,23 @@ def speckle_kernel(disp, max_size, max_diff, labels, pending, members):
                     y = idx // w
                     disp[y, idx - y * w] = np.nan
     return removed
+
+
+# ----------------------------------------------------------------------------- reconstruction
+@nb.njit(cache=True)
+def leaky_integrate_kernel(x, y, t, p, log_state, t_state, log_frame, alpha_per_us, c_on, c_off):
+    """Per-pixel complementary filter (Scheerlinck et al. 2018), O(1) per event.
+
+    For each event at pixel q and time t: decay ``log_state[q]`` towards
+    ``log_frame[q]`` by ``exp(-alpha·(t - t_state[q]))``, then add ``+c_on`` (ON) or
+    ``-c_off`` (OFF) and set ``t_state[q] = t``. ``log_frame`` is 0 for the pure
+    high-pass filter. States are ``[H, W]`` float64 / int64.
+    """
+    for i in range(t.shape[0]):
+        yy = y[i]
+        xx = x[i]
+        dt = t[i] - t_state[yy, xx]
+        base = log_frame[yy, xx]
+        state = base + (log_state[yy, xx] - base) * np.exp(-alpha_per_us * dt)
+        log_state[yy, xx] = state + (c_on if p[i] else -c_off)
+        t_state[yy, xx] = t[i]

@@ -146,3 +146,16 @@ def speckle_reference(disp: np.ndarray, max_size: int, max_diff: float) -> np.nd
                 for y, x in region:
                     out[y, x] = np.nan
     return out
+
+
+def leaky_integrate_reference(events, shape, alpha_per_us, c_on, c_off, log_frame=None, t0_us=0):
+    """Log-intensity state and last-update times after integrating ``events`` one by one."""
+    log_state = np.zeros(shape, dtype=np.float64)
+    t_state = np.full(shape, t0_us, dtype=np.int64)
+    base = np.zeros(shape) if log_frame is None else log_frame
+    for e in events:
+        yy, xx, t = int(e["y"]), int(e["x"]), int(e["t"])
+        decay = np.exp(-alpha_per_us * (t - t_state[yy, xx]))
+        log_state[yy, xx] = base[yy, xx] + (log_state[yy, xx] - base[yy, xx]) * decay + (c_on if e["p"] else -c_off)
+        t_state[yy, xx] = t
+    return log_state, t_state
