@@ -1,0 +1,29 @@
+"""``hybridstereo simulate-dataset``: the default simulated training set, ``DIR/{train,val,test}/<sequence>/``."""
+
+from __future__ import annotations
+
+
+def register(subparsers):
+    parser = subparsers.add_parser(
+        "simulate-dataset", help="write the default simulated dataset (train/val/test split fixed by seed; resumable)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="dataset root")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the plan and of every sequence (default 0)")
+    parser.add_argument("--train", type=int, default=6, help="training sequences (default 6)")
+    parser.add_argument("--val", type=int, default=1, help="validation sequences (default 1)")
+    parser.add_argument("--test", type=int, default=1, help="simulated test sequences (default 1)")
+    parser.add_argument("--duration", type=float, default=2.0, metavar="SECONDS", help="length of each (default 2 s)")
+    parser.add_argument("--no-real-pair", action="store_true",
+                        help="leave out the Middlebury motorcycle active recording of the test split")
+    parser.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPU count)")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args) -> int:
+    from ..sim._dataset import DatasetPlan, simulate_dataset
+
+    plan = DatasetPlan(n_train=args.train, n_val=args.val, n_test=args.test, duration_s=args.duration,
+                       seed=args.seed, real_pair_in_test=not args.no_real_pair)
+    written = simulate_dataset(args.out, plan, workers=args.workers)
+    print(f"{args.out}: wrote {len(written)} sequence(s)" + ("" if written else " (all present already)"))
+    return 0
