@@ -147,13 +147,40 @@ def _voxel_range(ev, i0, i1, start_us, window_us, signed, dst):
 
 @njit(**_OPTS)
 def _voxel_bin(ev, i0, i1, start_us, window_us, signed, dst):
-    """One whole bin: accumulate in float64, store float32 into dst [B, H, W]."""
-    acc = np.zeros(dst.shape, dtype=np.float64)
-    _voxel_range(ev, i0, i1, start_us, window_us, signed, acc)
-    flat_dst = dst.reshape(-1)
-    flat_acc = acc.reshape(-1)
-    for k in range(flat_acc.size):
-        flat_dst[k] = np.float32(flat_acc[k])
+    """One whole bin into dst float32 [B, H, W], accumulated in float64.
+
+    The events are time-sorted, so their bin index k never decreases: only
+    planes k and k + 1 are open at any time. They are kept interleaved per pixel
+    (one cache line per event instead of two, 2·H·W float64 instead of B·H·W);
+    when k moves on, plane k is complete and is stored. Per cell, the additions
+    happen in event order, as in :func:`_voxel_range`.
+    """
+    nbins, h, w = dst.shape
+    npx = h * w
+    pair = np.zeros((npx, 2), dtype=np.float64)  # [:, 0] plane k0, [:, 1] plane k0 + 1
+    flat = dst.reshape((nbins, npx))
+    scale = np.float64(nbins - 1)
+    win = np.float64(window_us)
+    k0 = 0
+    for i in range(i0, i1):
+        e = ev[i]
+        tn = scale * np.float64(e.t - start_us) / win
+        k = np.int64(tn)
+        while k0 < k:
+            for j in range(npx):
+                flat[k0, j] = np.float32(pair[j, 0])
+                pair[j, 0] = pair[j, 1]
+                pair[j, 1] = 0.0
+            k0 += 1
+        frac = tn - np.float64(k)
+        v = 1.0 if (e.p == 1 or not signed) else -1.0
+        j = np.int64(e.y) * w + e.x
+        pair[j, 0] += v * (1.0 - frac)
+        pair[j, 1] += v * frac
+    for j in range(npx):
+        flat[k0, j] = np.float32(pair[j, 0])
+        if k0 + 1 < nbins:
+            flat[k0 + 1, j] = np.float32(pair[j, 1])
 
 
 @njit(**_OPTS)
