@@ -49,8 +49,9 @@ def _n_buffers(nb, chunks):
 @njit(**_OPTS)
 def _count_range(ev, i0, i1, dst):
     """dst: float32 [2, H, W]; add 1 at (p, y, x) for events i0..i1."""
-    for i in range(i0, i1):
-        e = ev[i]
+    sub = ev[i0:i1]  # a slice: the loop index is known non-negative (no wraparound code)
+    for i in range(sub.shape[0]):
+        e = sub[i]
         dst[e.p, e.y, e.x] += np.float32(1.0)
 
 
@@ -82,8 +83,9 @@ def count_parallel(ev, bounds, chunks, out):
 @njit(**_OPTS)
 def _mark_range(ev, i0, i1, dst):
     """dst: uint8 [2, H, W]; set 1 at (p, y, x) for events i0..i1."""
-    for i in range(i0, i1):
-        e = ev[i]
+    sub = ev[i0:i1]  # a slice: the loop index is known non-negative (no wraparound code)
+    for i in range(sub.shape[0]):
+        e = sub[i]
         dst[e.p, e.y, e.x] = 1
 
 
@@ -134,8 +136,9 @@ def _voxel_range(ev, i0, i1, start_us, window_us, signed, dst):
     nbins = dst.shape[0]
     scale = np.float64(nbins - 1)
     win = np.float64(window_us)
-    for i in range(i0, i1):
-        e = ev[i]
+    sub = ev[i0:i1]  # a slice: the loop index is known non-negative (no wraparound code)
+    for i in range(sub.shape[0]):
+        e = sub[i]
         tn = scale * np.float64(e.t - start_us) / win
         k = np.int64(tn)
         frac = tn - np.float64(k)
@@ -162,8 +165,9 @@ def _voxel_bin(ev, i0, i1, start_us, window_us, signed, dst):
     scale = np.float64(nbins - 1)
     win = np.float64(window_us)
     k0 = 0
-    for i in range(i0, i1):
-        e = ev[i]
+    sub = ev[i0:i1]  # a slice: the loop index is known non-negative (no wraparound code)
+    for i in range(sub.shape[0]):
+        e = sub[i]
         tn = scale * np.float64(e.t - start_us) / win
         k = np.int64(tn)
         while k0 < k:
@@ -214,8 +218,9 @@ def voxel_parallel(ev, bounds, starts_us, window_us, signed, chunks, out):
 @njit(**_OPTS)
 def _last_time_range(ev, i0, i1, dst):
     """dst: int64 [2, H, W] filled with NO_TIME; latest t per (p, y, x) (events are time-sorted)."""
-    for i in range(i0, i1):
-        e = ev[i]
+    sub = ev[i0:i1]  # a slice: the loop index is known non-negative (no wraparound code)
+    for i in range(sub.shape[0]):
+        e = sub[i]
         dst[e.p, e.y, e.x] = e.t
 
 
@@ -285,16 +290,17 @@ def _event_stack_bin(ev, i0, i1, dst):
     nstacks, h, w = dst.shape
     n = i1 - i0
     newest = np.full((h, w), -1, dtype=np.int64)
-    for i in range(i0, i1):
-        e = ev[i]
+    sub = ev[i0:i1]  # a slice: the loop index is known non-negative (no wraparound code)
+    for i in range(sub.shape[0]):
+        e = sub[i]
         newest[e.y, e.x] = i
     for y in range(h):
         for x in range(w):
             j = newest[y, x]
             if j < 0:
                 continue
-            rank = i1 - 1 - j
-            v = np.float32(1.0) if ev[j].p == 1 else np.float32(-1.0)
+            rank = n - 1 - j  # j indexes sub
+            v = np.float32(1.0) if sub[j].p == 1 else np.float32(-1.0)
             for k in range(nstacks):
                 n_k = (n + (np.int64(1) << k) - 1) >> k
                 if rank < n_k:
