@@ -27,7 +27,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from hybridstereo.events import EVENT_DTYPE, EventStream
+from hybridstereo.events import EventStream
 from hybridstereo.representations import (
     binary_image,
     count_image,
