@@ -7,6 +7,7 @@ event streams or arrays and returns float32 NumPy. Weights are safetensors files
 """
 
 from ._cost_volume import COST_VOLUMES, CostVolume
+from ._export import export_onnx
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._predict import pad_for_network, predict
@@ -17,5 +18,5 @@ from ._weights import load_weights, save_weights, shipped_weights_path
 __all__ = [
     "COST_VOLUMES", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusSettings", "ActiveEventNetSettings",
     "CostVolume", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
-    "load_weights", "pad_for_network", "predict", "save_weights", "shipped_weights_path",
+    "export_onnx", "load_weights", "pad_for_network", "predict", "save_weights", "shipped_weights_path",
 ]

@@ -141,7 +141,8 @@ class CostVolume(nn.Module):
         cols = torch.arange(w, device=left.device)
         mask = (cols[None, :] >= ds[:, None]).to(left.dtype).reshape(1, n_d, 1, 1, w)
         # right features shifted right by d (zero-filled): R_shift[:, d, ..., x] = R[..., x - d]
-        shifted = torch.stack([F.pad(right[..., :w - d], (d, 0)) for d in range(d0, d1)], dim=1)
+        padded = torch.cat((right.new_zeros((b, c, h, d1 - 1)), right), dim=-1)  # (F.pad exports a step -1 Slice)
+        shifted = torch.stack([padded[..., d1 - 1 - d:d1 - 1 - d + w] for d in range(d0, d1)], dim=1)
         lefts = left.unsqueeze(1) * mask
         lefts, shifted = lefts.reshape(b * n_d, c, h, w), shifted.reshape(b * n_d, c, h, w)
         if self.kind == "correlation":

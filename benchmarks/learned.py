@@ -1,0 +1,135 @@
+"""Latency of ActiveEventNet / ActiveEventNet+ on CPU: loop reference vs batched vs bf16 vs ONNX Runtime.
+
+Run (quiet machine, 2 cores as in the issue):
+
+    .venv/bin/python benchmarks/learned.py --threads 2 --sizes 352x272 640x480
+
+Prints median milliseconds after warm-up and the ratio to the fp32 loop reference of the same run,
+for the cost-volume stage alone and for the whole network, plus the per-bin latency of streaming
+ActiveEventNet+ against ActiveEventNet. Weights are random (latency does not depend on them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, CostVolume, StreamingActiveEventNetPlus,
+                                  export_onnx)
+
+
+def median_ms(fn, *, repeats: int, warmup: int = 1) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
+
+
+def bf16(fn):
+    def run():
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return fn()
+    return run
+
+
+def report(title, rows, reference):
+    print(f"\n{title}")
+    for name, ms in rows:
+        print(f"  {name:<38s} {ms:9.1f} ms   {rows[0][1] / ms if reference else 1.0:5.2f}x vs {rows[0][0]}")
+
+
+def bench_cost_volume(height, width, max_disp, repeats):
+    h, w = height // 4, width // 4
+    gen = torch.Generator().manual_seed(0)
+    left, right = torch.randn(1, 32, h, w, generator=gen), torch.randn(1, 32, h, w, generator=gen)
+    batched = CostVolume(max_disp // 4).eval()
+    loop = CostVolume(max_disp // 4, reference_loop=True).eval()
+    loop.load_state_dict(batched.state_dict())
+    cl = [t.contiguous(memory_format=torch.channels_last) for t in (left, right)]
+    rows = [("loop fp32 (reference)", median_ms(lambda: loop(left, right), repeats=repeats)),
+            ("batched fp32", median_ms(lambda: batched(left, right), repeats=repeats)),
+            ("batched bf16 autocast", median_ms(bf16(lambda: batched(left, right)), repeats=repeats)),
+            ("batched bf16 autocast, channels-last", median_ms(bf16(lambda: batched(*cl)), repeats=repeats))]
+    report(f"cost volume stage alone, {width}x{height} input (features {w}x{h}, D'={max_disp // 4})", rows, True)
+
+
+def bench_network(height, width, max_disp, repeats, threads, onnx):
+    gen = torch.Generator().manual_seed(0)
+    left, right = torch.randn(1, 3, height, width, generator=gen), torch.randn(1, 3, height, width, generator=gen)
+    net = ActiveEventNet(max_disp=max_disp).eval()
+    loop = ActiveEventNet(max_disp=max_disp, reference_loop=True).eval()
+    loop.load_state_dict(net.state_dict())
+    net_cl = ActiveEventNet(max_disp=max_disp).eval()
+    net_cl.load_state_dict(net.state_dict())
+    net_cl = net_cl.to(memory_format=torch.channels_last)
+    cl = [t.contiguous(memory_format=torch.channels_last) for t in (left, right)]
+    rows = [("eager loop fp32 (reference)", median_ms(lambda: loop(left, right), repeats=repeats)),
+            ("eager batched fp32", median_ms(lambda: net(left, right), repeats=repeats)),
+            ("eager batched bf16 autocast", median_ms(bf16(lambda: net(left, right)), repeats=repeats)),
+            ("eager batched bf16, channels-last", median_ms(bf16(lambda: net_cl(*cl)), repeats=repeats))]
+    if onnx:
+        import onnxruntime as ort
+
+        with tempfile.TemporaryDirectory() as tmp:
+            path = export_onnx(net, Path(tmp) / "aen.onnx", height=height, width=width)
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = threads
+            session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+            feeds = {"left": left.numpy(), "right": right.numpy()}
+            rows.append(("ONNX Runtime fp32", median_ms(lambda: session.run(None, feeds), repeats=repeats)))
+    report(f"ActiveEventNet, whole network, {width}x{height}, max_disp {max_disp}", rows, True)
+    return rows[1][1]
+
+
+def bench_streaming(height, width, max_disp, repeats):
+    gen = torch.Generator().manual_seed(0)
+    net = ActiveEventNet(max_disp=max_disp).eval()
+    plus = ActiveEventNetPlus(max_disp=max_disp).eval()
+    left, right = torch.randn(1, 3, height, width, generator=gen), torch.randn(1, 3, height, width, generator=gen)
+    windowed_l = left[:, None].repeat(1, 3, 1, 1, 1)
+    stream = StreamingActiveEventNetPlus(plus)
+    for _ in range(3):
+        stream.push(left, right)
+    rows = [("ActiveEventNet (one pair)", median_ms(lambda: net(left, right), repeats=repeats)),
+            ("ActiveEventNet+ streaming, per new bin", median_ms(lambda: stream.push(left, right), repeats=repeats)),
+            ("ActiveEventNet+ windowed (T=3 front ends)", median_ms(lambda: plus(windowed_l, windowed_l),
+                                                                   repeats=repeats))]
+    print(f"\nstreaming vs single-frame, {width}x{height}, fp32 batched (ratio = ActiveEventNet / row)")
+    for name, ms in rows:
+        print(f"  {name:<38s} {ms:9.1f} ms   latency {ms / rows[0][1]:5.2f}x ActiveEventNet")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--sizes", nargs="+", default=["352x272"], help="WIDTHxHEIGHT, multiples of 16")
+    parser.add_argument("--max-disp", type=int, default=192)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-onnx", action="store_true")
+    parser.add_argument("--skip", nargs="*", default=[], choices=["cost", "network", "streaming"])
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, bf16 AMX: "
+          f"{torch.backends.mkldnn.is_available()} (mkldnn); medians of {args.repeats} after 1 warm-up")
+    with torch.inference_mode():
+        for size in args.sizes:
+            width, height = (int(v) for v in size.lower().split("x"))
+            if "cost" not in args.skip:
+                bench_cost_volume(height, width, args.max_disp, args.repeats)
+            if "network" not in args.skip:
+                bench_network(height, width, args.max_disp, args.repeats, args.threads, not args.no_onnx)
+            if "streaming" not in args.skip:
+                bench_streaming(height, width, args.max_disp, args.repeats)
+
+
+if __name__ == "__main__":
+    main()
