@@ -7,9 +7,12 @@ there is no answer; ``return_confidence=True`` adds a confidence map in [0, 1].
 
 from ._census import CensusMatcher, CensusSettings, census_sgm, census_transform, hamming_cost_volume
 from ._inputs import ClassicalError, bins_as_uint8
+from ._pattern import (clock_offset_us, estimate_modulation, lock_in, pattern_evidence, pattern_image,
+                       pattern_sgm)
 from ._reconstruct import IntensityReconstructor, ReconstructionSettings, reconstruct, sgm_on_reconstruction
 from ._sgm import SGBMSettings, from_opencv_disparity, sgm
 
 __all__ = ["CensusMatcher", "CensusSettings", "ClassicalError", "IntensityReconstructor", "ReconstructionSettings",
-           "SGBMSettings", "bins_as_uint8", "census_sgm", "census_transform", "from_opencv_disparity",
-           "hamming_cost_volume", "reconstruct", "sgm", "sgm_on_reconstruction"]
+           "SGBMSettings", "bins_as_uint8", "census_sgm", "census_transform", "clock_offset_us", "estimate_modulation",
+           "from_opencv_disparity", "hamming_cost_volume", "lock_in", "pattern_evidence", "pattern_image", "pattern_sgm",
+           "reconstruct", "sgm", "sgm_on_reconstruction"]

@@ -405,3 +405,18 @@ def leaky_integrate_kernel(x, y, t, p, log_state, t_state, log_frame, alpha_per_
         state = base + (log_state[yy, xx] - base) * np.exp(-alpha_per_us * dt)
         log_state[yy, xx] = state + (c_on if p[i] else -c_off)
         t_state[yy, xx] = t[i]
+
+
+# ----------------------------------------------------------------------------- demodulation
+@nb.njit(cache=True, fastmath=True)
+def lock_in_kernel(t_us, p, period_us):
+    """``Σ s_k·cos θ_k`` and ``Σ s_k·sin θ_k`` with θ = 2π·(t mod T)/T and s = ±1 (ON/OFF)."""
+    re = 0.0
+    im = 0.0
+    scale = 2.0 * np.pi / period_us
+    for i in range(t_us.shape[0]):
+        theta = (np.float64(t_us[i]) % period_us) * scale
+        s = 1.0 if p[i] else -1.0
+        re += s * np.cos(theta)
+        im += s * np.sin(theta)
+    return re, im

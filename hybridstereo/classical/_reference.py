@@ -159,3 +159,10 @@ def leaky_integrate_reference(events, shape, alpha_per_us, c_on, c_off, log_fram
         log_state[yy, xx] = base[yy, xx] + (log_state[yy, xx] - base[yy, xx]) * decay + (c_on if e["p"] else -c_off)
         t_state[yy, xx] = t
     return log_state, t_state
+
+
+def lock_in_reference(t_us: np.ndarray, p: np.ndarray, f_hz: float) -> complex:
+    """``Σ s_k·exp(−i·2π·f·t_k)`` with s = +1 for ON, −1 for OFF."""
+    s = np.where(np.asarray(p) > 0, 1.0, -1.0)
+    theta = 2.0 * np.pi * np.mod(np.asarray(t_us, dtype=np.float64), 1e6 / f_hz) * f_hz * 1e-6
+    return complex(np.sum(s * np.exp(-1j * theta)))

@@ -1,0 +1,106 @@
+"""Projector demodulation: frequency/phase estimates, clock offset, pattern image, pattern-aware matching."""
+
+import numpy as np
+import pytest
+
+from hybridstereo import EventFormatError, EventStream
+from hybridstereo.classical import (ClassicalError, clock_offset_us, estimate_modulation, lock_in, pattern_evidence,
+                                    pattern_image, pattern_sgm)
+from hybridstereo.classical import _reference as ref
+from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
+
+
+@pytest.fixture(scope="module")
+def small_pair():
+    """Blinking dots at 73 Hz (square wave), 60x120 px, 300 ms, with background noise."""
+    disp = slanted_plane_disparity(60, 120, d0=8.0, dx=0.02, dy=0.02)
+    left, right, gt = blinking_dot_pair(disp, duration_us=300_000, f_mod_hz=73.0, noise_hz=30.0, rng=7)
+    return left, right, disp
+
+
+def _rising_phase(f_hz):
+    # blinking_dot_pair puts the first (rising) edge at a quarter period
+    return 2 * np.pi * f_hz * (1e6 / (2 * f_hz) / 2) * 1e-6
+
+
+def test_lock_in_matches_reference(small_pair):
+    left = small_pair[0]
+    z = lock_in(left, 73.0)
+    z_ref = ref.lock_in_reference(left.t, left.p, 73.0)
+    assert abs(z - z_ref) < 1e-6 * abs(z_ref)
+
+
+def test_estimate_modulation_frequency_and_phase(small_pair):
+    f, phase = estimate_modulation(small_pair[0])
+    assert f == pytest.approx(73.0, abs=0.05)  # not an odd harmonic (219 Hz, 365 Hz …)
+    assert abs(np.angle(np.exp(1j * (phase - _rising_phase(73.0))))) < 0.05
+    f2, phase2 = estimate_modulation(small_pair[0], f_mod_hz=73.0)
+    assert f2 == 73.0 and abs(np.angle(np.exp(1j * (phase2 - phase)))) < 0.01
+
+
+@pytest.mark.parametrize("shift_us", [1234, -3000, 1_000_000 // 73 + 500])
+def test_clock_offset(small_pair, shift_us):
+    left, right, _ = small_pair
+    period = 1e6 / 73.0
+    expected = (shift_us + period / 2) % period - period / 2
+    assert clock_offset_us(left, right.shift_time(shift_us), 73.0) == pytest.approx(expected, abs=20.0)
+
+
+def test_pattern_image_keeps_dots_and_suppresses_random_phase_events(small_pair, rng):
+    left = small_pair[0]
+    h, w = left.shape
+    # add scene-motion-like events at random times over the left half of the image
+    n = 200_000
+    motion = EventStream.from_arrays(x=rng.integers(0, w // 2, n), y=rng.integers(0, h, n),
+                                     t=np.sort(rng.integers(0, 300_000, n)), p=rng.integers(0, 2, n),
+                                     width=w, height=h)
+    mixed = EventStream.concatenate([left, motion])
+    img = pattern_image(mixed, 300_000, 100_000, f_mod=73.0)
+    clean = pattern_image(left, 300_000, 100_000, f_mod=73.0)
+    assert img.dtype == np.float32 and img.shape == (h, w) and (img >= 0).all()
+    dots = clean > 0.5
+    assert 0.1 < dots.mean() < 0.2  # dot density 0.15
+    # the motion events multiply the raw counts in the left half but barely move the pattern image
+    counts = np.bincount(mixed.window(200_000, 300_000).y.astype(int) * w + mixed.window(200_000, 300_000).x,
+                         minlength=h * w).reshape(h, w)
+    assert counts[:, : w // 2][~dots[:, : w // 2]].mean() > 5 * counts[:, w // 2:][~dots[:, w // 2:]].mean()
+    assert np.median(img[:, : w // 2][dots[:, : w // 2]]) > 0.8
+    assert np.mean(img[:, : w // 2][~dots[:, : w // 2]]) < 0.15
+
+
+def test_pattern_sgm_known_answer_and_no_dots(small_pair, rng):
+    left, right, disp = small_pair
+    d, c = pattern_sgm(left, right, [200_000, 300_000], 100_000, max_disp=32, return_confidence=True)
+    assert d.shape == (2, 60, 120)
+    ok = np.isfinite(d)
+    assert ok.mean() > 0.7
+    assert np.abs(d[ok] - np.broadcast_to(disp, d.shape)[ok]).mean() < 0.5
+    assert ((c >= 0) & (c <= 1)).all() and (c[~ok] == 0).all()
+    # projector off, static scene: only noise at random phases → (almost) no answers
+    n = 20_000
+    noise = [EventStream.from_arrays(x=rng.integers(0, 120, n), y=rng.integers(0, 60, n),
+                                     t=np.sort(rng.integers(0, 300_000, n)), p=rng.integers(0, 2, n),
+                                     width=120, height=60) for _ in range(2)]
+    d_off = pattern_sgm(noise[0], noise[1], 300_000, 100_000, f_mod=73.0, max_disp=32)
+    assert np.isfinite(d_off).mean() < 0.01
+
+
+def test_pattern_evidence_box_mean():
+    p = np.zeros((20, 30), np.float32)
+    p[10, 15] = 63.0
+    ev = pattern_evidence(p, window=(7, 9))
+    assert ev[10, 15] == pytest.approx(1.0)
+    assert ev[10, 20] == 0 and ev[14, 15] == 0 and ev[13, 19] == pytest.approx(1.0)
+
+
+def test_errors(small_pair):
+    left = small_pair[0]
+    with pytest.raises(EventFormatError, match="shorter"):
+        estimate_modulation(left.window(0, 10_000))
+    with pytest.raises(EventFormatError, match="EventStream"):
+        estimate_modulation(np.zeros(3))
+    with pytest.raises(ClassicalError, match="window_us"):
+        pattern_image(left, 100_000, 0, f_mod=73.0)
+    with pytest.raises(ClassicalError, match="f_mod_hz"):
+        clock_offset_us(left, left, -1.0)
+    assert not pattern_image(EventStream.empty(120, 60), 100_000, 50_000).any()
