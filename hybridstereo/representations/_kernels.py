@@ -113,20 +113,19 @@ def mark_parallel(ev, bounds, chunks, out):
                 flat_out[b] |= flat_buf[b, c]
 
 
-@njit(parallel=True, **_OPTS)
+@njit(**_OPTS)
 def paper_from_marks(marks, table, out):
     """marks: uint8 [N, 2, H, W]; table: float32 [3 states, 3 channels]; out: float32 [N, 3, H, W].
 
     State 0 = no event (white), 1 = ON only (red), 2 = any OFF (blue; OFF overwrites ON).
     """
     nb, _, h, w = marks.shape
-    for r in prange(nb * h):
-        b = r // h
-        y = r % h
-        for x in range(w):
-            state = 2 if marks[b, 0, y, x] else (1 if marks[b, 1, y, x] else 0)
-            for c in range(3):
-                out[b, c, y, x] = table[state, c]
+    for b in range(nb):
+        for y in range(h):
+            for x in range(w):
+                state = 2 if marks[b, 0, y, x] else (1 if marks[b, 1, y, x] else 0)
+                for c in range(3):
+                    out[b, c, y, x] = table[state, c]
 
 
 # ----------------------------------------------------------------------------- voxel grid
@@ -264,13 +263,13 @@ def decay_from_last_time(last, t_ref_us, tau_us, out):
                 flat_out[b, k] = np.float32(np.exp(-np.float64(t_ref - t) / tau_us))
 
 
-@njit(parallel=True, **_OPTS)
+@njit(**_OPTS)
 def sae_from_last_time(last, out):
     """out: float64, NaN where no event, else the timestamp in µs."""
     nb = last.shape[0]
     flat_last = last.reshape((nb, -1))
     flat_out = out.reshape((nb, -1))
-    for b in prange(nb):
+    for b in range(nb):
         for k in range(flat_last.shape[1]):
             t = flat_last[b, k]
             flat_out[b, k] = np.nan if t == NO_TIME else np.float64(t)
