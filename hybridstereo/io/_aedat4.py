@@ -86,7 +86,9 @@ def inspect_aedat4(path) -> list[_StreamInfo]:
             description = dec.description()
             tracks = {t.id: t for t in dec.tracks()}
             table = dec.file_data_definitions()
-    except Exception as exc:  # faery's Rust decoder raises RuntimeError/ValueError/OverflowError variants
+    except (KeyboardInterrupt, SystemExit, GeneratorExit):
+        raise
+    except BaseException as exc:  # faery's Rust decoder: RuntimeError & co, and pyo3 PanicException (a BaseException)
         raise RecordingError(f"{where(path)}corrupted or truncated AEDAT4 header/description: {exc}") from None
     outinfo = [n for n in description if n.name == "outInfo"]
     if not outinfo:

@@ -22,7 +22,8 @@ import numpy as np
 
 from ..events import EVENT_DTYPE, EventStream
 from ._errors import RecordingError, where
-from ._recording import CameraSource, Recording, check_sensor_size, resolve_sensor_size, validate_events
+from ._recording import (CameraSource, Recording, check_sensor_size, resolve_sensor_size, validate_events,
+                         validate_fields)
 
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 _UINT32_SPAN = 2**32
@@ -64,6 +65,16 @@ def open_h5_file(path):
         raise RecordingError(f"{where(path)}HDF5 library cannot open the file (truncated or corrupted?): {exc}") from None
 
 
+def _h5_guard(path, fn, *args):
+    """Run ``fn`` turning HDF5 library errors on damaged metadata into :class:`RecordingError`."""
+    try:
+        return fn(*args)
+    except RecordingError:
+        raise
+    except (OSError, RuntimeError, KeyError, TypeError, ValueError, IndexError) as exc:
+        raise RecordingError(f"{where(path)}damaged HDF5 structure (truncated or corrupted?): {exc}") from None
+
+
 def _compression_kwargs(compression):
     if compression not in COMPRESSIONS:
         raise RecordingError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
@@ -91,9 +102,8 @@ def _int_field(values: np.ndarray, field: str, lo: int, hi: int, path, camera, i
                 )
         else:
             raise RecordingError(f"{where(path)}camera '{camera}': field '{field}' has dtype {values.dtype}")
-    bad = (values < lo) | (values > hi)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
+    if values.size and (values.min() < lo or values.max() > hi):
+        i = int(np.flatnonzero((values < lo) | (values > hi))[0])
         raise RecordingError(
             f"{where(path)}camera '{camera}': field '{field}' has value {values[i]} at index {index_offset + i}, "
             f"outside [{lo}, {hi}]"
@@ -109,11 +119,11 @@ class DsecH5Source(CameraSource):
         self.name = name
         self._file = open_h5_file(path)
         try:
-            self._init_structure()
-            attrs = self._file.attrs
-            if stored_size is None and "width" in attrs and "height" in attrs:
-                stored_size = (int(attrs["width"]), int(attrs["height"]))
-                stored_from = "its width/height attributes"
+            _h5_guard(path, self._init_structure)
+            if stored_size is None:
+                attr_size = _h5_guard(path, self._attr_size)
+                if attr_size is not None:
+                    stored_size, stored_from = attr_size, "its width/height attributes"
             self.width, self.height = resolve_sensor_size(path, stored_size, sensor_size, self._guess_size,
                                                           stored_from=stored_from)
         except BaseException:
@@ -121,6 +131,12 @@ class DsecH5Source(CameraSource):
             raise
 
     # ------------------------------------------------------------------ structure
+    def _attr_size(self):
+        attrs = self._file.attrs
+        if "width" in attrs and "height" in attrs:
+            return (int(np.asarray(attrs["width"]).reshape(-1)[0]), int(np.asarray(attrs["height"]).reshape(-1)[0]))
+        return None
+
     def _init_structure(self) -> None:
         f, path = self._file, self.path
         if "events" not in f or not hasattr(f["events"], "keys"):
@@ -222,17 +238,20 @@ class DsecH5Source(CameraSource):
             self._check_index(t_block, lo, a, b, start, end)
         i0 = a + int(np.searchsorted(t_block[a - lo:b - lo], start, side="left"))
         i1 = a + int(np.searchsorted(t_block[a - lo:b - lo], end, side="left"))
-        events = np.empty(i1 - i0, dtype=EVENT_DTYPE)
         sel = slice(i0, i1)
-        for k, hi_value in (("x", 65535), ("y", 65535), ("p", 1)):
+        fields = {}
+        for k in ("x", "y", "p"):
             v = self._read(self._ds[k], sel)
-            if v.dtype != np.uint16 or k == "p":
-                v = _int_field(v, k, 0, hi_value, self.path, self.name, i0)
-            events[k] = v
-        events["t"] = t_block[i0 - lo:i1 - lo]
-        if events.size and events["t"][0] < 0:
+            if v.dtype != (np.uint8 if k == "p" else np.uint16):
+                v = _int_field(v, k, 0, 1 if k == "p" else 65535, self.path, self.name, i0)
+            fields[k] = v
+        t = t_block[i0 - lo:i1 - lo]
+        if t.size and t[0] < 0:
             raise RecordingError(f"{where(self.path)}camera '{self.name}': negative t at index {i0}")
-        validate_events(events, self.width, self.height, self.path, self.name, index_offset=i0)
+        validate_fields(fields["x"], fields["y"], t, fields["p"], self.width, self.height, self.path, self.name,
+                        index_offset=i0)
+        events = np.empty(i1 - i0, dtype=EVENT_DTYPE)
+        events["x"], events["y"], events["t"], events["p"] = fields["x"], fields["y"], t, fields["p"]
         return events
 
     def _check_index(self, t_block, lo, a, b, start, end) -> None:
@@ -367,23 +386,27 @@ def read_h5_recording(path, *, sensor_size=None) -> Recording:
     path = Path(path)
     f = open_h5_file(path)
     try:
-        if "events" in f:
-            f.close()
-            src = DsecH5Source(path, _camera_name_from_path(path), sensor_size=sensor_size)
-            return Recording(path, [src], format="dsec-h5")
-        if is_mvsec(f):
-            names = [c for c in f["davis"].keys() if hasattr(f["davis"][c], "keys") and "events" in f["davis"][c]]
-            order = sorted(names, key=lambda c: (c != "left", c != "right", c))
-            shapes = [f["davis"][c]["image_raw"].shape for c in order if "image_raw" in f["davis"][c]]
-            stored = (int(shapes[0][2]), int(shapes[0][1])) if shapes and len(shapes[0]) == 3 else None
-            sources = [MvsecSource(f, path, c, sensor_size=sensor_size, stored_size=stored) for c in order]
-            firsts = [s.first_time_us() for s in sources if s.first_time_us() is not None]
-            return _MvsecRecording(f, path, sources, t_offset_us=min(firsts) if firsts else 0, format="mvsec-h5")
-        found = sorted(f.keys())
+        return _h5_guard(path, _read_h5_recording, f, path, sensor_size)
     except BaseException:
         if f.id.valid:
             f.close()
         raise
+
+
+def _read_h5_recording(f, path, sensor_size):
+    if "events" in f:
+        f.close()
+        src = DsecH5Source(path, _camera_name_from_path(path), sensor_size=sensor_size)
+        return Recording(path, [src], format="dsec-h5")
+    if is_mvsec(f):
+        names = [c for c in f["davis"].keys() if hasattr(f["davis"][c], "keys") and "events" in f["davis"][c]]
+        order = sorted(names, key=lambda c: (c != "left", c != "right", c))
+        shapes = [f["davis"][c]["image_raw"].shape for c in order if "image_raw" in f["davis"][c]]
+        stored = (int(shapes[0][2]), int(shapes[0][1])) if shapes and len(shapes[0]) == 3 else None
+        sources = [MvsecSource(f, path, c, sensor_size=sensor_size, stored_size=stored) for c in order]
+        firsts = [s.first_time_us() for s in sources if s.first_time_us() is not None]
+        return _MvsecRecording(f, path, sources, t_offset_us=min(firsts) if firsts else 0, format="mvsec-h5")
+    found = sorted(f.keys())
     f.close()
     raise RecordingError(
         f"{where(path)}HDF5 file has neither DSEC /events/{{x,y,t,p}} nor MVSEC /davis/<camera>/events; "

@@ -72,26 +72,29 @@ def validate_events(events: np.ndarray, width: int, height: int, path, camera: s
     Raises :class:`RecordingError` naming the file, the camera, the field and the
     first offending index (counted from the start of the camera's stream).
     """
+    validate_fields(events["x"], events["y"], events["t"], events["p"], width, height, path, camera,
+                    index_offset=index_offset)
+
+
+def validate_fields(x, y, t, p, width: int, height: int, path, camera: str | None, *, index_offset: int = 0) -> None:
+    """:func:`validate_events` on separate field arrays (fast path: one reduction per check)."""
+    if t.size == 0:
+        return
     label = f"{where(path)}camera '{camera}': " if camera is not None else where(path)
-    for field, limit in (("x", width), ("y", height)):
-        v = events[field]
-        bad = v >= limit
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
+    for field, v, limit in (("x", x, width), ("y", y, height)):
+        if v.max() >= limit:
+            i = int(np.flatnonzero(v >= limit)[0])
             raise RecordingError(
                 f"{label}field '{field}' has value {v[i]} at index {index_offset + i}, outside the "
                 f"{width}x{height} sensor (pass the right sensor_size or fix the file)"
             )
-    p = events["p"]
-    bad = p > 1
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
+    if p.max() > 1:
+        i = int(np.flatnonzero(p > 1)[0])
         raise RecordingError(f"{label}field 'p' has value {p[i]} at index {index_offset + i}; expected 0 or 1")
-    t = events["t"]
     if t.size > 1:
-        bad = t[1:] < t[:-1]
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0]) + 1
+        d = np.diff(t)
+        if d.min() < 0:
+            i = int(np.flatnonzero(d < 0)[0]) + 1
             raise RecordingError(
                 f"{label}field 't' decreases at index {index_offset + i} ({t[i - 1]} -> {t[i]} µs); "
                 "the file's events are not time-sorted"

@@ -6,11 +6,13 @@ camera, frame and trigger. Success is allowed (a byte flip inside a coordinate c
 leave a valid file); any exception other than RecordingError fails the test.
 """
 
+import functools
 import shutil
+import tempfile
 import warnings
+from pathlib import Path
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -25,9 +27,14 @@ FORMATS = ("h5", "h5raw", "aedat4", "bag", "npz", "npy", "txt")
 EXTENSIONS = (".h5", ".aedat4", ".bag", ".npz", ".npy", ".txt", ".csv", ".dat", "")
 
 
-@pytest.fixture(scope="module")
-def corpus(tmp_path_factory):
-    root = tmp_path_factory.mktemp("corpus")
+@functools.lru_cache(maxsize=1)
+def corpus() -> dict:
+    """Valid seed files of every format, as bytes (built once per session)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        return _build(Path(tmp))
+
+
+def _build(root: Path) -> dict:
     rng = np.random.default_rng(5)
     n = 3000
     s = EventStream.from_arrays(x=rng.integers(0, 346, n), y=rng.integers(0, 260, n),
@@ -65,8 +72,8 @@ def read_everything(path):
 @given(fmt=st.sampled_from(FORMATS), cut=st.floats(0.0, 1.0), n_flips=st.integers(0, 6),
        flips=st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(0, 255)), min_size=6, max_size=6),
        ext=st.sampled_from(EXTENSIONS + ("same",) * 6), truncate=st.booleans())
-def test_damaged_files_raise_only_recording_errors(corpus, tmp_path_factory, fmt, cut, n_flips, flips, ext, truncate):
-    data = bytearray(corpus[fmt])
+def test_damaged_files_raise_only_recording_errors(tmp_path_factory, fmt, cut, n_flips, flips, ext, truncate):
+    data = bytearray(corpus()[fmt])
     if truncate:
         data = data[: int(cut * len(data))]
     for pos, value in flips[:n_flips]:
