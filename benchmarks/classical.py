@@ -1,0 +1,177 @@
+"""Classical track benchmark: OpenCV SGBM/3WAY/HH vs the Numba census matcher, speed and accuracy.
+
+Prints, all in one process so the ratios compare like with like:
+
+1. ms per pair at 346x260 for D = 64/96/192 on 1 and 2 threads (``cv2.setNumThreads`` and
+   ``numba.set_num_threads``): median (and best) over repeats after warm-up, and the ratio of
+   each method to OpenCV SGBM_3WAY of the same D and thread count;
+2. EPE, D1-all and density (``hybridstereo.metrics.evaluate``, max_disp 192) on simulated
+   active-stereo bins with ground truth (count images of the label windows);
+3. pattern-aware matching (lock-in pattern images, ``pattern_sgm``) against the same census
+   matcher on the plain event image on the ``high-speed``, low-light and ``texture-less`` scenes;
+4. the density answered on a static scene with the projector off (should be ~0).
+
+Run from the repository root on a quiet machine::
+
+    .venv/bin/python benchmarks/classical.py                    # everything (simulates ~1 min)
+    .venv/bin/python benchmarks/classical.py --only speed --repeats 50
+    .venv/bin/python benchmarks/classical.py --data synthetic   # no simulator: blinking-dot pairs
+
+The timing input is a real active-stereo bin pair (content barely changes SGM run time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+WINDOW_US = 50_000
+
+
+def simulate(preset: str, *, duration_s: float, seed: int, **kwargs):
+    from hybridstereo.sim import SimulationSettings, simulate_sequence
+
+    r = simulate_sequence(SimulationSettings.from_preset(preset, duration_s=duration_s, seed=seed, **kwargs))
+    return r.left, r.right, np.asarray(r.label_times_us), np.asarray(r.disparity, dtype=np.float32)
+
+
+def synthetic(seed: int, *, noise_hz: float = 0.0):
+    from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
+
+    duration = 600_000
+    truth = slanted_plane_disparity(d0=20.0, dx=0.05, dy=0.03)
+    left, right, _ = blinking_dot_pair(truth, duration_us=duration, noise_hz=noise_hz, rng=seed)
+    times = np.arange(WINDOW_US * 10, duration + 1, WINDOW_US, dtype=np.int64)
+    return left, right, times, np.broadcast_to(truth, (times.size,) + truth.shape).copy()
+
+
+def count_bins(stream, times_us):
+    from hybridstereo import representations as rep
+
+    img = rep.to_single_channel(rep.count_image(stream, times_us=times_us, window_us=WINDOW_US), mode="sum")
+    return rep.normalize_to_uint8(img)
+
+
+def timed(fn, repeats: int) -> tuple[float, float]:
+    fn()
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts) * 1e3, min(ts) * 1e3
+
+
+def opencv_matchers(max_disp: int):
+    from hybridstereo.classical import SGBMSettings
+
+    return {name: SGBMSettings(max_disp=max_disp, mode=mode, block_size=5).create()
+            for name, mode in (("SGBM", "sgbm"), ("3WAY", "3way"), ("HH", "hh"))}
+
+
+def census_settings(max_disp: int):
+    from hybridstereo.classical import CensusSettings
+
+    return CensusSettings(max_disp=max_disp)
+
+
+def speed(left8: np.ndarray, right8: np.ndarray, repeats: int) -> None:
+    import cv2
+    import numba
+
+    from hybridstereo.classical import CensusMatcher
+
+    print(f"\n== speed: ms per pair, {left8.shape[1]}x{left8.shape[0]}, median (best) of {repeats}; "
+          "ratio = median / 3WAY median")
+    print(f"{'D':>4} {'thr':>3} | {'SGBM':>15} {'3WAY':>15} {'HH':>15} {'census':>15} | census/3WAY")
+    for max_disp in (64, 96, 192):
+        census = CensusMatcher(census_settings(max_disp))
+        cv = opencv_matchers(max_disp)
+        for threads in (1, 2):
+            cv2.setNumThreads(threads)
+            numba.set_num_threads(threads)
+            res = {name: timed(lambda m=m: m.compute(left8, right8), repeats) for name, m in cv.items()}
+            res["census"] = timed(lambda: census.compute(left8, right8), repeats)
+            cols = " ".join(f"{res[k][0]:7.2f} ({res[k][1]:5.2f})" for k in ("SGBM", "3WAY", "HH", "census"))
+            print(f"{max_disp:4d} {threads:3d} | {cols} | {res['census'][0] / res['3WAY'][0]:.2f}")
+
+
+def score(pred, gt) -> str:
+    from hybridstereo.metrics import evaluate
+
+    r = evaluate(pred, gt, max_disp=192)
+    return f"EPE {r['epe']:6.3f}  D1 {r['d1']:6.3f}  density {r['density']:5.3f}"
+
+
+def accuracy(left, right, times, gt, label: str) -> None:
+    from hybridstereo.classical import census_sgm, from_opencv_disparity
+
+    l8, r8 = count_bins(left, times), count_bins(right, times)
+    print(f"\n== accuracy on {label}: {times.size} bins of {WINDOW_US} µs (count image), D = 64")
+    for name, m in opencv_matchers(64).items():
+        pred = np.stack([from_opencv_disparity(m.compute(a, b), 64) for a, b in zip(l8, r8)])
+        print(f"  OpenCV {name:6s} {score(pred, gt)}")
+    s = census_settings(64)
+    pred = census_sgm(l8, r8, max_disp=64, window=s.window, P1=s.P1, P2=s.P2, uniqueness=s.uniqueness)
+    print(f"  census      {score(pred, gt)}")
+
+
+def pattern_vs_plain(left, right, times, gt, label: str) -> None:
+    from hybridstereo.classical import census_sgm, pattern_sgm
+
+    plain = census_sgm(count_bins(left, times), count_bins(right, times), max_disp=64)
+    aware = pattern_sgm(left, right, times, WINDOW_US, max_disp=64)
+    print(f"  {label:24s} plain event image: {score(plain, gt)}")
+    print(f"  {'':24s} pattern-aware:     {score(aware, gt)}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--duration-s", type=float, default=0.5, help="simulated seconds per scene")
+    ap.add_argument("--data", choices=("sim", "synthetic"), default="sim")
+    ap.add_argument("--only", choices=("speed", "accuracy", "pattern", "static"), action="append")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    parts = args.only or ["speed", "accuracy", "pattern", "static"]
+
+    def scene(preset, **kw):
+        if args.data == "sim":
+            return simulate(preset, duration_s=args.duration_s, seed=args.seed, **kw)
+        return synthetic(args.seed, noise_hz=kw.get("noise_hz", 0.0))
+
+    t0 = time.perf_counter()
+    indoor = scene("indoor")
+    print(f"data: {args.data}; indoor scene ready in {time.perf_counter() - t0:.1f} s "
+          f"({len(indoor[0])} + {len(indoor[1])} events, {indoor[2].size} labels)")
+    if "speed" in parts:
+        k = indoor[2].size - 1
+        l8, r8 = count_bins(indoor[0], indoor[2][k:]), count_bins(indoor[1], indoor[2][k:])
+        speed(l8[0], r8[0], args.repeats)
+    if "accuracy" in parts:
+        accuracy(*indoor, label=f"{args.data} indoor, projector on")
+    if "pattern" in parts:
+        print("\n== pattern-aware vs plain event image (census SGM, D = 64)")
+        if args.data == "sim":
+            cases = (("high-speed", {}), ("indoor low light", dict(light="low")), ("texture-less", {}))
+            for label, kw in cases:
+                preset = label.split()[0]
+                pattern_vs_plain(*scene(preset, **kw), label=label)
+        else:
+            pattern_vs_plain(*synthetic(args.seed, noise_hz=200.0), label="synthetic + 200 Hz noise")
+    if "static" in parts and args.data == "sim":
+        from hybridstereo.classical import census_sgm, pattern_sgm
+
+        left, right, times, gt = scene("static", projector=False, motion="static")
+        plain = census_sgm(count_bins(left, times), count_bins(right, times), max_disp=64)
+        aware = pattern_sgm(left, right, times, WINDOW_US, max_disp=64, f_mod=60.0)
+        print(f"\n== static scene, projector off ({len(left)} left events): answered fraction of pixels "
+              f"plain {np.isfinite(plain).mean():.4f}, pattern-aware {np.isfinite(aware).mean():.4f}")
+
+
+if __name__ == "__main__":
+    main()
