@@ -175,10 +175,11 @@ class CensusMatcher:
             raise ClassicalError(f"settings: expected CensusSettings, found {type(settings).__name__}")
         self.settings = settings
         self._shape = None
+        self._blocks = 0
         self._p2 = settings.p2_table()
 
     def _buffers(self, shape: tuple[int, int]) -> None:
-        if self._shape == shape:
+        if self._shape == shape and self._blocks == self._wanted_blocks(shape):
             return
         h, w = shape
         d = self.settings.max_disp
@@ -190,11 +191,32 @@ class CensusMatcher:
             self._paths = np.empty((2, w, d + 3), np.uint16)
         else:
             self._paths = np.empty((2, 3, w, d + 3), np.uint16)
-        self._right_min = np.empty((h, w), np.uint16)
+        self._blocks = self._wanted_blocks(shape)
+        self._right_key = np.empty((self._blocks, h, w), np.uint32)
+        self._best_d = np.empty((h, w), np.int16)
         self._labels = np.empty((h, w), np.int32)
         self._pending = np.empty(h * w, np.int32)
         self._members = np.empty(h * w, np.int32)
         self._shape = shape
+
+    def _wanted_blocks(self, shape) -> int:
+        """Column blocks of the vertical passes: one per Numba thread (4-path mode)."""
+        return max(1, min(numba.get_num_threads(), shape[1])) if self.settings.paths == 4 else 1
+
+    def _first_passes(self, left, right) -> None:
+        """Census of both views and every path except the last vertical one (4 paths) / all (8)."""
+        s = self.settings
+        h, w = _window_shape(s.window)
+        use_mean = s.reference == "mean"
+        K.census_kernel(left, h, w, use_mean, self._codes_l)
+        K.census_kernel(right, h, w, use_mean, self._codes_r)
+        K.horizontal_pass_kernel(self._codes_l, self._codes_r, left, s.max_disp, s.n_bits, s.P1, self._p2,
+                                 self._cost, self._agg)
+        if s.paths == 4:
+            K.vertical_pass_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._blocks,
+                                   self._paths, 0)
+        else:
+            K.diagonal_pass_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._paths)
 
     def aggregate(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """Aggregated SGM costs of one uint8 pair (a view of the internal buffer).
@@ -207,17 +229,10 @@ class CensusMatcher:
         s = self.settings
         left, right = self._check_pair(left, right)
         self._buffers(left.shape)
-        h, w = _window_shape(s.window)
-        use_mean = s.reference == "mean"
-        K.census_kernel(left, h, w, use_mean, self._codes_l)
-        K.census_kernel(right, h, w, use_mean, self._codes_r)
-        K.horizontal_pass_kernel(self._codes_l, self._codes_r, left, s.max_disp, s.n_bits, s.P1, self._p2,
-                                 self._cost, self._agg)
+        self._first_passes(left, right)
         if s.paths == 4:
-            blocks = max(1, min(numba.get_num_threads(), left.shape[1]))
-            K.vertical_pass_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, blocks, self._paths)
-        else:
-            K.diagonal_pass_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._paths)
+            K.vertical_pass_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._blocks,
+                                   self._paths, 1)
         return self._agg
 
     @staticmethod
@@ -252,11 +267,20 @@ class CensusMatcher:
             in [0, 1] of the aggregated costs, 0 where the disparity is NaN.
         """
         s = self.settings
-        agg = self.aggregate(left, right)
-        h, w = agg.shape[:2]
+        left, right = self._check_pair(left, right)
+        self._buffers(left.shape)
+        self._first_passes(left, right)
+        h, w = left.shape
         disp = np.empty((h, w), np.float32)
         conf = np.empty((h, w), np.float32)
-        K.select_kernel(agg, s.max_disp, s.uniqueness, s.lr_max_diff, s.subpixel, disp, conf, self._right_min)
+        if s.paths == 4:  # the last path is fused with the selection
+            K.vertical_select_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._blocks,
+                                     self._paths, s.uniqueness, s.subpixel, disp, conf, self._best_d,
+                                     self._right_key)
+        else:
+            K.select_kernel(self._agg, s.uniqueness, s.subpixel, disp, conf, self._best_d, self._right_key)
+        if s.lr_max_diff >= 0:
+            K.lr_check_kernel(disp, conf, self._best_d, self._right_key, s.lr_max_diff)
         if s.min_texture_bits > 0:
             flat = np.bitwise_count(self._codes_l) < s.min_texture_bits
             disp[flat] = np.nan

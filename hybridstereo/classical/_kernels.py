@@ -215,31 +215,136 @@ def horizontal_pass_kernel(cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg):
 
 
 @nb.njit(parallel=True, cache=True)
-def vertical_pass_kernel(img, n_disp, p1, p2_lut, cost, agg, n_blocks, bufs):
-    """Top→down and bottom→up paths added to ``agg``; column blocks run in parallel.
+def vertical_pass_kernel(img, n_disp, p1, p2_lut, cost, agg, n_blocks, bufs, direction):
+    """Top→down (``direction=0``) or bottom→up (1) path added to ``agg``.
 
-    ``bufs`` is uint16 ``[2, W, D + 3]`` (previous and current path costs per column).
+    Column blocks run in parallel; ``bufs`` is uint16 ``[2, W, D + 3]`` (previous and
+    current path costs per column).
     """
     h, w = img.shape
     bw = (w + n_blocks - 1) // n_blocks
     for b in nb.prange(n_blocks):
         x0 = b * bw
         x1 = min(w, x0 + bw)
-        for direction in range(2):
-            prev = bufs[0]
-            cur = bufs[1]
-            for x in range(x0, x1):
-                _reset_path(prev[x], n_disp)
-                _reset_path(cur[x], n_disp)
-            for i in range(h):
-                # unsigned indices: LLVM then drops negative-index wraparound and vectorises
-                y = np.uint64(i if direction == 0 else h - 1 - i)
-                yp = np.uint64(i - 1 if direction == 0 else h - i)
-                for xs in range(x0, x1):
-                    x = np.uint64(xs)
-                    p2 = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                    _path_step_add(cost[y, x], prev[x], cur[x], agg[y, x], p1, p2, n_disp)
-                prev, cur = cur, prev
+        prev = bufs[0]
+        cur = bufs[1]
+        for x in range(x0, x1):
+            _reset_path(prev[x], n_disp)
+            _reset_path(cur[x], n_disp)
+        for i in range(h):
+            # unsigned indices: LLVM then drops negative-index wraparound and vectorises
+            y = np.uint64(i if direction == 0 else h - 1 - i)
+            yp = np.uint64(i - 1 if direction == 0 else h - i)
+            for xs in range(x0, x1):
+                x = np.uint64(xs)
+                p2 = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
+                _path_step_add(cost[y, x], prev[x], cur[x], agg[y, x], p1, p2, n_disp)
+            prev, cur = cur, prev
+
+
+@nb.njit(cache=True, inline="always")
+def _select_pixel(fin, dm, uniqueness, subpixel):
+    """WTA on the final costs ``fin[0:dm]``: (d or -1 if rejected, sub-pixel d, margin).
+
+    The winner is the smallest d of minimum cost; the margin ``1 - best/second`` uses
+    the second best outside d ± 1 (1 when no such d exists, 0 when second is 0).
+    """
+    best = np.uint16(0xFFFF)
+    for d in range(dm):
+        best = min(best, fin[d])
+    bd = dm
+    for d in range(dm):
+        bd = min(bd, d if fin[d] == best else dm)
+    second = np.uint16(0xFFFF)
+    for d in range(dm):
+        second = min(second, fin[d] if (d < bd - 1 or d > bd + 1) else np.uint16(0xFFFF))
+    if bd < 2 and bd + 2 >= dm:
+        margin = 1.0
+    elif second == 0:
+        margin = 0.0
+    else:
+        margin = 1.0 - np.float64(best) / np.float64(second)
+    if dm < 2 or not margin > uniqueness:
+        return -1, np.float32(np.nan), 0.0
+    value = np.float32(bd)
+    if subpixel and 0 < bd < dm - 1:
+        c0 = np.float64(fin[bd - 1])
+        c1 = np.float64(fin[bd])
+        c2 = np.float64(fin[bd + 1])
+        den = c0 - 2.0 * c1 + c2
+        if den > 0:
+            value = np.float32(bd + 0.5 * (c0 - c2) / den)
+    return bd, value, margin
+
+
+@nb.njit(cache=True, inline="always")
+def _right_keys(fin, dm, xs, rkey):
+    """Fold the costs of left pixel xs into the right view's WTA keys ``cost << 8 | d``."""
+    for d in range(dm):
+        xr = np.uint64(xs - d)
+        rkey[xr] = min(rkey[xr], (np.uint32(fin[d]) << np.uint32(8)) | np.uint32(d))
+
+
+@nb.njit(parallel=True, cache=True)
+def vertical_select_kernel(img, n_disp, p1, p2_lut, cost, agg, n_blocks, bufs, uniqueness, subpixel,
+                           disp, conf, best_d, right_key):
+    """Bottom→up path fused with the selection: the final costs never go back to memory.
+
+    Writes the tentative ``disp``/``conf`` (uniqueness and sub-pixel applied), the
+    integer winner ``best_d`` (int16, -1 = rejected) and, per column block b, the
+    right view's WTA keys ``right_key[b]`` (uint32 ``[n_blocks, H, W]``) for the
+    left-right check of :func:`lr_check_kernel`.
+    """
+    h, w = img.shape
+    bw = (w + n_blocks - 1) // n_blocks
+    for b in nb.prange(n_blocks):
+        x0 = b * bw
+        x1 = min(w, x0 + bw)
+        rk = right_key[b]
+        rk[:, :] = np.uint32(0xFFFFFFFF)
+        prev = bufs[0]
+        cur = bufs[1]
+        fin = np.empty(n_disp, np.uint16)
+        for x in range(x0, x1):
+            _reset_path(prev[x], n_disp)
+            _reset_path(cur[x], n_disp)
+        for i in range(h):
+            y = np.uint64(h - 1 - i)
+            yp = np.uint64(h - i)
+            for xs in range(x0, x1):
+                x = np.uint64(xs)
+                p2 = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
+                acc = agg[y, x]
+                for d in range(n_disp):
+                    fin[d] = acc[d]
+                _path_step_add(cost[y, x], prev[x], cur[x], fin, p1, p2, n_disp)
+                dm = min(n_disp, xs + 1)
+                bd, value, margin = _select_pixel(fin, dm, uniqueness, subpixel)
+                best_d[y, x] = bd
+                disp[y, x] = value
+                conf[y, x] = margin
+                _right_keys(fin, dm, xs, rk[y])
+            prev, cur = cur, prev
+
+
+@nb.njit(parallel=True, cache=True)
+def lr_check_kernel(disp, conf, best_d, right_key, lr_max_diff):
+    """Reject pixels whose right-view winner at ``x - d`` differs from d by more than ``lr_max_diff``."""
+    h, w = disp.shape
+    n_blocks = right_key.shape[0]
+    for y in nb.prange(h):
+        for x in range(w):
+            bd = best_d[y, x]
+            if bd < 0:
+                continue
+            xr = x - bd
+            key = right_key[0, y, xr]
+            for b in range(1, n_blocks):
+                key = min(key, right_key[b, y, xr])
+            if abs(np.int64(key & np.uint32(0xFF)) - bd) > lr_max_diff:
+                disp[y, x] = np.nan
+                conf[y, x] = 0.0
+                best_d[y, x] = -1
 
 
 @nb.njit(parallel=True, cache=True)
@@ -273,70 +378,23 @@ def diagonal_pass_kernel(img, n_disp, p1, p2_lut, cost, agg, bufs):
 
 # ----------------------------------------------------------------------------- selection
 @nb.njit(parallel=True, cache=True)
-def select_kernel(agg, n_disp, uniqueness, lr_max_diff, subpixel, disp, conf, right_min):
-    """Winner-take-all with uniqueness, left-right check and sub-pixel parabola.
+def select_kernel(agg, uniqueness, subpixel, disp, conf, best_d, right_key):
+    """Selection on a stored aggregate ``agg[H, W, D]`` (8-path mode); see :func:`vertical_select_kernel`.
 
-    ``disp`` (float32, NaN = rejected) and ``conf`` (float32 in [0, 1]) are ``[H, W]``;
-    ``right_min`` is a uint16 ``[H, W]`` scratch buffer: the right view's best cost
-    ``min_d agg[y, xr + d, d]``. The winner is the smallest d of minimum cost. A
-    pixel passes the left-right check when the right view's minimum at
-    ``xr = x - d`` is attained within ``lr_max_diff`` of d. Confidence is the
-    uniqueness margin ``1 - best/second`` (second best taken outside d ± 1), 0 where
-    the pixel is rejected. All minima are plain uint16 reductions (they vectorise).
+    ``right_key`` is uint32 ``[1, H, W]``.
     """
-    h, w, _ = agg.shape
+    h, w, n_disp = agg.shape
     for y in nb.prange(h):
-        a = agg[y]
-        rm = right_min[y]
-        if lr_max_diff >= 0:
-            for xr in range(w):
-                rm[xr] = np.uint16(0xFFFF)
-            for xs in range(w):
-                s = a[np.uint64(xs)]
-                for d in range(min(n_disp, xs + 1)):
-                    xr = np.uint64(xs - d)
-                    rm[xr] = min(rm[xr], s[d])
+        rk = right_key[0, y]
+        rk[:] = np.uint32(0xFFFFFFFF)
         for xs in range(w):
+            fin = agg[y, np.uint64(xs)]
             dm = min(n_disp, xs + 1)
-            s = a[np.uint64(xs)]
-            best = np.uint16(0xFFFF)
-            for d in range(dm):
-                best = min(best, s[d])
-            bd = n_disp
-            for d in range(dm):
-                bd = min(bd, d if s[d] == best else n_disp)
-            second = np.uint16(0xFFFF)
-            for d in range(dm):
-                second = min(second, s[d] if (d < bd - 1 or d > bd + 1) else np.uint16(0xFFFF))
-            if bd < 2 and bd + 2 >= dm:
-                margin = 1.0  # no disparity outside best ± 1
-            elif second == 0:
-                margin = 0.0
-            else:
-                margin = 1.0 - np.float64(best) / np.float64(second)
-            ok = dm > 1 and margin > uniqueness
-            if ok and lr_max_diff >= 0:
-                xr = xs - bd
-                lo = max(0, bd - lr_max_diff)
-                hi = min(min(n_disp, w - xr) - 1, bd + lr_max_diff)
-                near = np.uint16(0xFFFF)
-                for d in range(lo, hi + 1):
-                    near = min(near, a[np.uint64(xr + d), np.uint64(d)])
-                ok = near == rm[np.uint64(xr)]
-            if not ok:
-                disp[y, xs] = np.nan
-                conf[y, xs] = 0.0
-                continue
-            value = np.float32(bd)
-            if subpixel and 0 < bd < dm - 1:
-                c0 = np.float64(s[bd - 1])
-                c1 = np.float64(s[bd])
-                c2 = np.float64(s[bd + 1])
-                den = c0 - 2.0 * c1 + c2
-                if den > 0:
-                    value = np.float32(bd + 0.5 * (c0 - c2) / den)
+            bd, value, margin = _select_pixel(fin, dm, uniqueness, subpixel)
+            best_d[y, xs] = bd
             disp[y, xs] = value
-            conf[y, xs] = np.float32(margin)
+            conf[y, xs] = margin
+            _right_keys(fin, dm, xs, rk)
 
 
 @nb.njit(cache=True)

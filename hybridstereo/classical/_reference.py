@@ -93,7 +93,7 @@ def select_reference(agg: np.ndarray, n_disp: int, uniqueness: float, lr_max_dif
     disp = np.full((h, w), np.nan, dtype=np.float32)
     conf = np.zeros((h, w), dtype=np.float32)
     for y in range(h):
-        right = [[agg[y, xr + d, d] for d in range(min(n_disp, w - xr))] for xr in range(w)]
+        right = [int(np.argmin([agg[y, xr + d, d] for d in range(min(n_disp, w - xr))])) for xr in range(w)]
         for x in range(w):
             dm = min(n_disp, x + 1)
             s = agg[y, x, :dm]
@@ -108,9 +108,7 @@ def select_reference(agg: np.ndarray, n_disp: int, uniqueness: float, lr_max_dif
                 margin = 1.0 - best / min(others)
             ok = dm > 1 and margin > uniqueness
             if ok and lr_max_diff >= 0:
-                costs = right[x - bd]
-                near = costs[max(0, bd - lr_max_diff):bd + lr_max_diff + 1]
-                ok = min(near) == min(costs)
+                ok = abs(right[x - bd] - bd) <= lr_max_diff
             if not ok:
                 continue
             value = float(bd)

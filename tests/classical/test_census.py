@@ -57,12 +57,41 @@ def test_selection_matches_reference(rng, lr):
     agg[:, :, 4] = rng.integers(0, 5, (5, 21))  # a clear winner at d = 4 for most pixels
     disp = np.empty((5, 21), np.float32)
     conf = np.empty((5, 21), np.float32)
-    K.select_kernel(agg, 10, 0.1, lr, True, disp, conf, np.empty((5, 21), np.uint16))
+    best = np.empty((5, 21), np.int16)
+    keys = np.empty((1, 5, 21), np.uint32)
+    K.select_kernel(agg, 0.1, True, disp, conf, best, keys)
+    if lr >= 0:
+        K.lr_check_kernel(disp, conf, best, keys, lr)
     d_ref, c_ref = ref.select_reference(agg, 10, 0.1, lr, True)
     np.testing.assert_array_equal(np.isnan(disp), np.isnan(d_ref))
     np.testing.assert_allclose(disp, d_ref, rtol=0, atol=1e-5)
     np.testing.assert_allclose(conf, c_ref, rtol=0, atol=1e-6)
     assert np.isfinite(disp).any() and np.isnan(disp).any()
+
+
+@pytest.mark.parametrize("paths", [4, 8])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_full_matcher_matches_reference_pipeline(rng, paths, threads):
+    import numba
+
+    s = CensusSettings(max_disp=12, window="7x7", paths=paths, P1=4, P2=50, p2_gradient=10.0, uniqueness=0.05,
+                       lr_max_diff=1, speckle_window=0, min_texture_bits=0)
+    left = _texture(rng, (14, 33))
+    right = np.roll(left, -3, axis=1)
+    right[:, -3:] = _texture(rng, (14, 3))
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        d, c = CensusMatcher(s).compute(left, right, return_confidence=True)
+    finally:
+        numba.set_num_threads(old)
+    cost = ref.cost_volume_reference(ref.census_reference(left, 7, 7, True), ref.census_reference(right, 7, 7, True),
+                                     12, s.n_bits)
+    agg = ref.aggregate_reference(cost, left, 4, s.p2_table(), paths)
+    d_ref, c_ref = ref.select_reference(agg, 12, 0.05, 1, True)
+    np.testing.assert_array_equal(np.isnan(d), np.isnan(d_ref))
+    np.testing.assert_allclose(d, d_ref, atol=1e-5)
+    np.testing.assert_allclose(c, c_ref, atol=1e-6)
 
 
 def test_speckle_matches_reference(rng):
