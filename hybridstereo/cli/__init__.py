@@ -7,7 +7,7 @@ import importlib
 import sys
 
 # sub-command modules in help order; each defines register(subparsers) -> parser with func=run(args)
-_COMMANDS = ("demo", "calib", "convert", "simulate", "simulate-dataset", "eval")
+_COMMANDS = ("demo", "calib", "convert", "simulate", "simulate-dataset", "eval", "train")
 
 
 def build_parser() -> argparse.ArgumentParser:
