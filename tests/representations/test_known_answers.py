@@ -166,3 +166,18 @@ def test_empty_stream_paper_and_sae():
     assert np.all(paper_image(empty, normalize=False) == 1.0)
     assert np.isnan(surface_of_active_events(empty)).all()
     assert surface_of_active_events(empty, times_us=[1, 2], window_us=1).shape == (2, 2, H, W)
+
+
+def test_blinking_dots_fire_three_on_three_off(slanted_pair):
+    # 50 ms of a 60 Hz square wave: 6 edges (ON first), one event per dot pixel per edge
+    left, _, gt = slanted_pair
+    c = count_image(left)
+    dots = np.isfinite(gt)
+    np.testing.assert_array_equal(c[1][dots], 3)
+    np.testing.assert_array_equal(c[0][dots], 3)
+    assert c[:, ~dots].sum() == 0
+    # the newest event of every dot is the OFF of the last edge
+    stack = event_stack(left, num_stacks=1)
+    assert (stack[0][dots] == -1).all()
+    img = paper_image(left, normalize=False)
+    assert (img[2][dots] == 1).all() and (img[0][dots] == 0).all()
