@@ -1,0 +1,56 @@
+"""``hybridstereo eval``: compare methods on a dataset folder, write tables and figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def register(subparsers):
+    from ..evaluation._methods import CLASSICAL_MAX_DISP, METHOD_NAMES
+
+    p = subparsers.add_parser("eval", help="run disparity methods over a dataset and write results.csv/.md")
+    p.add_argument("--data", required=True, help="dataset root, split folder or one sequence folder")
+    p.add_argument("--methods", default="sgbm,census_pattern",
+                   help=f"comma-separated, from: {','.join(METHOD_NAMES)} (census = census SGM on count images, "
+                        "census_pattern = on lock-in pattern images; sgm_recon = SGBM on reconstructions)")
+    p.add_argument("--out", required=True, help="output folder (reruns resume from out/partial)")
+    p.add_argument("--split", default="test", help="split sub-folder when the dataset has one (default: test)")
+    p.add_argument("--max-labels", type=int, default=None, help="labels per sequence, evenly spaced (default: all)")
+    p.add_argument("--window-us", type=int, default=None, help="bin length in µs (default: the label period)")
+    p.add_argument("--max-disp", type=int, default=CLASSICAL_MAX_DISP,
+                   help=f"search range of the classical matchers in px (default {CLASSICAL_MAX_DISP})")
+    p.add_argument("--weights", action="append", default=[], metavar="MODEL=PATH",
+                   help="weights file for a learned method (default: the shipped weights)")
+    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--figures", default="", help="comma-separated label indices to draw per sequence")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from ..evaluation import EvalSettings, find_sequences, run_evaluation, write_reports
+    from ..evaluation._figures import FigureCollector
+    from ..evaluation._methods import make_method
+
+    weights = dict(item.split("=", 1) for item in args.weights)
+    methods = [make_method(name.strip(), max_disp=args.max_disp, weights=weights.get(name.strip()),
+                           precision=args.precision, device=args.device)
+               for name in args.methods.split(",") if name.strip()]
+    figure_labels = tuple(int(i) for i in args.figures.split(",") if i.strip())
+    settings = EvalSettings(window_us=args.window_us, max_labels=args.max_labels)
+    out = Path(args.out)
+    figures = FigureCollector(out / "figures", figure_labels) if figure_labels else None
+    rows = run_evaluation(find_sequences(args.data, split=args.split), methods, out, settings,
+                          progress=lambda work: tqdm(work, desc="sequence × method", unit="run"),
+                          on_prediction=figures)
+    if figures is not None:
+        figures.write()
+    threads = torch.get_num_threads()
+    csv_path, md_path = write_reports(rows, out, device=args.device, threads=threads, max_disp=settings.max_disp)
+    print(md_path.read_text())
+    print(f"wrote {csv_path} and {md_path}")
+    return 0
