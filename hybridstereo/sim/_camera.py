@@ -123,11 +123,15 @@ class EventCamera:
         self._cap = 4096
 
     def initialise(self, irradiance0: np.ndarray) -> None:
-        """Steady state at t = 0: filtered level = input, memorised level a random fraction of C below."""
+        """Steady state at t = 0: filtered level = input, memorised level uniform between the thresholds.
+
+        ``L − ref`` is drawn uniformly in ``(−C_off, C_on)``, as for a pixel that fired at some
+        unknown time before the recording started.
+        """
         l0 = np.log(irradiance0.astype(np.float64) + self.settings.log_eps)
         u = philox(self.seed, self.camera, _PURPOSE_INIT).random(self.n_pixels)
         self.lf = l0.copy()
-        self.ref = l0 - u * self.c_on
+        self.ref = l0 - (u * (self.c_on + self.c_off) - self.c_off)
 
     def pixel_events(self, A: np.ndarray, P: np.ndarray, steps: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Threshold-crossing events of one block: (t_s, pixel index, polarity), unsorted."""

@@ -17,24 +17,34 @@ _INF = np.inf
 _TMIN = 1e-6
 
 
-@nb.njit(cache=True, inline="always")
-def _bilinear_wrap(img, u, v):
-    h, w = img.shape
+#: Columns of the packed object table (one row an object, float64).
+OBJ_KIND, OBJ_R, OBJ_POS, OBJ_SIZE, OBJ_BOUND, OBJ_HF, OBJ_HMIN, OBJ_HMAX, OBJ_TEX, OBJ_TEXSIZE = (
+    0, 1, 10, 13, 16, 17, 18, 19, 20, 21)
+OBJ_COLUMNS = 23
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _bilinear_wrap(atlas, ti, u, v):
+    """Bilinear lookup in ``atlas[ti]`` at (column u, row v), repeating the image."""
+    h = atlas.shape[1]
+    w = atlas.shape[2]
     x = u - math.floor(u / w) * w
     y = v - math.floor(v / h) * h
     x0 = int(x)
     y0 = int(y)
     fx = x - x0
     fy = y - y0
-    x0 = x0 % w
-    y0 = y0 % h
-    x1 = (x0 + 1) % w
-    y1 = (y0 + 1) % h
-    return ((img[y0, x0] * (1 - fx) + img[y0, x1] * fx) * (1 - fy)
-            + (img[y1, x0] * (1 - fx) + img[y1, x1] * fx) * fy)
+    if x0 >= w:
+        x0 = w - 1
+    if y0 >= h:
+        y0 = h - 1
+    x1 = x0 + 1 if x0 + 1 < w else 0
+    y1 = y0 + 1 if y0 + 1 < h else 0
+    return ((atlas[ti, y0, x0] * (1 - fx) + atlas[ti, y0, x1] * fx) * (1 - fy)
+            + (atlas[ti, y1, x0] * (1 - fx) + atlas[ti, y1, x1] * fx) * fy)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _bilinear_clamp(img, x, y):
     h, w = img.shape
     if x < 0.0:
@@ -53,122 +63,155 @@ def _bilinear_clamp(img, x, y):
             + (img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx) * fy)
 
 
-@nb.njit(cache=True)
-def _hf_height(hf, sx, sy, x, y):
-    h, w = hf.shape
-    return _bilinear_clamp(hf, (x / sx + 0.5) * (w - 1), (y / sy + 0.5) * (h - 1))
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _hf_height(hf_atlas, hi, sx, sy, x, y):
+    h = hf_atlas.shape[1]
+    w = hf_atlas.shape[2]
+    fx = min(max((x / sx + 0.5) * (w - 1), 0.0), w - 1.0)
+    fy = min(max((y / sy + 0.5) * (h - 1), 0.0), h - 1.0)
+    x0 = min(int(fx), w - 2)
+    y0 = min(int(fy), h - 2)
+    ax = fx - x0
+    ay = fy - y0
+    return ((hf_atlas[hi, y0, x0] * (1 - ax) + hf_atlas[hi, y0, x0 + 1] * ax) * (1 - ay)
+            + (hf_atlas[hi, y0 + 1, x0] * (1 - ax) + hf_atlas[hi, y0 + 1, x0 + 1] * ax) * ay)
 
 
-@nb.njit(cache=True)
-def _intersect(kind, size, hf, hmin, hmax, ox, oy, oz, dx, dy, dz, tbest):
-    """Nearest hit in the object's local frame: (t, nx, ny, nz, u, v) with t = inf if none."""
-    if kind == 0:  # rectangle in local z = 0
-        if abs(dz) < 1e-12:
-            return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-        t = -oz / dz
-        if t <= _TMIN or t >= tbest:
-            return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-        x = ox + t * dx
-        y = oy + t * dy
-        if abs(x) > 0.5 * size[0] or abs(y) > 0.5 * size[1]:
-            return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-        return t, 0.0, 0.0, 1.0, x + 0.5 * size[0], y + 0.5 * size[1]
-    if kind == 2:  # sphere of radius size[0]
-        r = size[0]
-        b = ox * dx + oy * dy + oz * dz
-        c = ox * ox + oy * oy + oz * oz - r * r
-        disc = b * b - c
-        if disc < 0:
-            return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-        sq = math.sqrt(disc)
-        t = -b - sq
-        if t <= _TMIN:
-            t = -b + sq
-        if t <= _TMIN or t >= tbest:
-            return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-        x = (ox + t * dx) / r
-        y = (oy + t * dy) / r
-        z = (oz + t * dz) / r
-        return t, x, y, z, math.atan2(x, z) * r, math.asin(max(-1.0, min(1.0, y))) * r
-    # box (kind 1) or the bounding slab of a heightfield (kind 3)
-    if kind == 1:
-        lo0, lo1, lo2 = -0.5 * size[0], -0.5 * size[1], -0.5 * size[2]
-        hi0, hi1, hi2 = 0.5 * size[0], 0.5 * size[1], 0.5 * size[2]
-    else:
-        lo0, lo1, lo2 = -0.5 * size[0], -0.5 * size[1], hmin - 1e-4
-        hi0, hi1, hi2 = 0.5 * size[0], 0.5 * size[1], hmax + 1e-4
+@nb.njit(cache=True, error_model="numpy")
+def _hit_plane(sx, sy, ox, oy, oz, dx, dy, dz, tbest):
+    """Rectangle ``sx × sy`` in local z = 0: (t, nx, ny, nz, u, v); t = inf when missed."""
+    if abs(dz) < 1e-12:
+        return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
+    t = -oz / dz
+    x = ox + t * dx
+    y = oy + t * dy
+    if t <= _TMIN or t >= tbest or abs(x) > 0.5 * sx or abs(y) > 0.5 * sy:
+        return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
+    return t, 0.0, 0.0, 1.0, x + 0.5 * sx, y + 0.5 * sy
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _hit_sphere(r, ox, oy, oz, dx, dy, dz, tbest):
+    """Sphere of radius r at the origin (unit direction)."""
+    b = ox * dx + oy * dy + oz * dz
+    c = ox * ox + oy * oy + oz * oz - r * r
+    disc = b * b - c
+    if disc < 0:
+        return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
+    sq = math.sqrt(disc)
+    t = -b - sq
+    if t <= _TMIN:
+        t = -b + sq
+    if t <= _TMIN or t >= tbest:
+        return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
+    x = (ox + t * dx) / r
+    y = (oy + t * dy) / r
+    z = (oz + t * dz) / r
+    return t, x, y, z, math.atan2(x, z) * r, math.asin(max(-1.0, min(1.0, y))) * r
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _slab(lx, ly, zlo, zhi, ox, oy, oz, dx, dy, dz):
+    """Ray against the box [-lx, lx] × [-ly, ly] × [zlo, zhi]: (tnear, tfar, axis of tnear)."""
     tnear = -_INF
     tfar = _INF
     axis = 0
-    o = (ox, oy, oz)
-    d = (dx, dy, dz)
-    lo = (lo0, lo1, lo2)
-    hi = (hi0, hi1, hi2)
-    for a in range(3):
-        if abs(d[a]) < 1e-15:
-            if o[a] < lo[a] or o[a] > hi[a]:
-                return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-            continue
-        t1 = (lo[a] - o[a]) / d[a]
-        t2 = (hi[a] - o[a]) / d[a]
-        if t1 > t2:
-            t1, t2 = t2, t1
-        if t1 > tnear:
-            tnear = t1
-            axis = a
-        if t2 < tfar:
-            tfar = t2
+    if abs(dx) < 1e-15:
+        if ox < -lx or ox > lx:
+            return _INF, -_INF, 0
+    else:
+        t1 = (-lx - ox) / dx
+        t2 = (lx - ox) / dx
+        tnear = min(t1, t2)
+        tfar = max(t1, t2)
+    if abs(dy) < 1e-15:
+        if oy < -ly or oy > ly:
+            return _INF, -_INF, 0
+    else:
+        t1 = (-ly - oy) / dy
+        t2 = (ly - oy) / dy
+        if min(t1, t2) > tnear:
+            tnear = min(t1, t2)
+            axis = 1
+        tfar = min(tfar, max(t1, t2))
+    if abs(dz) < 1e-15:
+        if oz < zlo or oz > zhi:
+            return _INF, -_INF, 0
+    else:
+        t1 = (zlo - oz) / dz
+        t2 = (zhi - oz) / dz
+        if min(t1, t2) > tnear:
+            tnear = min(t1, t2)
+            axis = 2
+        tfar = min(tfar, max(t1, t2))
+    return tnear, tfar, axis
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _hit_box(sx, sy, sz, ox, oy, oz, dx, dy, dz, tbest):
+    """Box with edge lengths (sx, sy, sz) centred at the origin."""
+    lx, ly, lz = 0.5 * sx, 0.5 * sy, 0.5 * sz
+    tnear, tfar, axis = _slab(lx, ly, -lz, lz, ox, oy, oz, dx, dy, dz)
     if tnear > tfar or tfar <= _TMIN:
         return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-    if kind == 1:
-        t = tnear if tnear > _TMIN else tfar
-        if t >= tbest:
-            return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-        p = (ox + t * dx, oy + t * dy, oz + t * dz)
-        n = [0.0, 0.0, 0.0]
-        n[axis] = -1.0 if d[axis] > 0 else 1.0
-        ua = (axis + 1) % 3
-        va = (axis + 2) % 3
-        return t, n[0], n[1], n[2], p[ua] - lo[ua], p[va] - lo[va]
-    # heightfield: march the slab, then bisect the first sign change of z - h(x, y)
+    t = tnear if tnear > _TMIN else tfar
+    if t >= tbest:
+        return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
+    px = ox + t * dx
+    py = oy + t * dy
+    pz = oz + t * dz
+    if axis == 0:
+        return t, (-1.0 if dx > 0 else 1.0), 0.0, 0.0, py + ly, pz + lz
+    if axis == 1:
+        return t, 0.0, (-1.0 if dy > 0 else 1.0), 0.0, pz + lz, px + lx
+    return t, 0.0, 0.0, (-1.0 if dz > 0 else 1.0), px + lx, py + ly
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _hit_heightfield(sx, sy, hmin, hmax, hf_atlas, hi, ox, oy, oz, dx, dy, dz, tbest):
+    """Local z = h(x, y) over sx × sy: march the bounding slab, bisect the first sign change."""
+    tnear, tfar, axis = _slab(0.5 * sx, 0.5 * sy, hmin - 1e-4, hmax + 1e-4, ox, oy, oz, dx, dy, dz)
     ta = max(tnear, _TMIN)
     tb = min(tfar, tbest)
-    if ta >= tb:
+    if tnear > tfar or ta >= tb:
         return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-    n_steps = 32
+    n_steps = 16
     prev_t = ta
-    prev_f = oz + ta * dz - _hf_height(hf, size[0], size[1], ox + ta * dx, oy + ta * dy)
+    prev_f = oz + ta * dz - _hf_height(hf_atlas, hi, sx, sy, ox + ta * dx, oy + ta * dy)
     hit = -1.0
     for k in range(1, n_steps + 1):
         t = ta + (tb - ta) * k / n_steps
-        f = oz + t * dz - _hf_height(hf, size[0], size[1], ox + t * dx, oy + t * dy)
+        f = oz + t * dz - _hf_height(hf_atlas, hi, sx, sy, ox + t * dx, oy + t * dy)
         if (f <= 0.0) != (prev_f <= 0.0):
-            lo_t, hi_t, f_lo = prev_t, t, prev_f
-            for _ in range(18):
+            lo_t = prev_t
+            hi_t = t
+            f_lo = prev_f
+            for _ in range(12):
                 mid = 0.5 * (lo_t + hi_t)
-                fm = oz + mid * dz - _hf_height(hf, size[0], size[1], ox + mid * dx, oy + mid * dy)
+                fm = oz + mid * dz - _hf_height(hf_atlas, hi, sx, sy, ox + mid * dx, oy + mid * dy)
                 if (fm <= 0.0) == (f_lo <= 0.0):
-                    lo_t, f_lo = mid, fm
+                    lo_t = mid
+                    f_lo = fm
                 else:
                     hi_t = mid
             hit = 0.5 * (lo_t + hi_t)
             break
-        prev_t, prev_f = t, f
+        prev_t = t
+        prev_f = f
     if hit < 0.0:
         return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
     x = ox + hit * dx
     y = oy + hit * dy
-    e = 1e-3 * max(size[0], size[1])
-    gx = (_hf_height(hf, size[0], size[1], x + e, y) - _hf_height(hf, size[0], size[1], x - e, y)) / (2 * e)
-    gy = (_hf_height(hf, size[0], size[1], x, y + e) - _hf_height(hf, size[0], size[1], x, y - e)) / (2 * e)
+    e = 1e-3 * max(sx, sy)
+    gx = (_hf_height(hf_atlas, hi, sx, sy, x + e, y) - _hf_height(hf_atlas, hi, sx, sy, x - e, y)) / (2 * e)
+    gy = (_hf_height(hf_atlas, hi, sx, sy, x, y + e) - _hf_height(hf_atlas, hi, sx, sy, x, y - e)) / (2 * e)
     nn = math.sqrt(gx * gx + gy * gy + 1.0)
-    return hit, -gx / nn, -gy / nn, 1.0 / nn, x + 0.5 * size[0], y + 0.5 * size[1]
+    return hit, -gx / nn, -gy / nn, 1.0 / nn, x + 0.5 * sx, y + 0.5 * sy
 
 
-@nb.njit(cache=True)
-def _cast_one(cx_w, cy_w, cz_w, dwx, dwy, dwz, kinds, R_wl, pos, sizes, hf_index, hf_atlas, hf_range,
-              tex_index, tex_atlas, tex_size):
-    """Closest hit of one world ray: (t, X(3), n(3), albedo, object id)."""
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _cast_one(cx_w, cy_w, cz_w, dwx, dwy, dwz, obj, hf_atlas, tex_atlas):
+    """Closest hit of one world ray (unit direction): (t, X(3), n(3), albedo, object id)."""
     best_t = _INF
     best_id = -1
     bnx = 0.0
@@ -176,45 +219,70 @@ def _cast_one(cx_w, cy_w, cz_w, dwx, dwy, dwz, kinds, R_wl, pos, sizes, hf_index
     bnz = 0.0
     bu = 0.0
     bv = 0.0
-    for k in range(kinds.shape[0]):
-        R = R_wl[k]
-        px = cx_w - pos[k, 0]
-        py = cy_w - pos[k, 1]
-        pz = cz_w - pos[k, 2]
-        ox = R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz
-        oy = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz
-        oz = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz
-        dx = R[0, 0] * dwx + R[0, 1] * dwy + R[0, 2] * dwz
-        dy = R[1, 0] * dwx + R[1, 1] * dwy + R[1, 2] * dwz
-        dz = R[2, 0] * dwx + R[2, 1] * dwy + R[2, 2] * dwz
-        hi = hf_index[k]
-        hf = hf_atlas[max(hi, 0)]
-        t, nx, ny, nz, u, v = _intersect(kinds[k], sizes[k], hf, hf_range[k, 0], hf_range[k, 1],
-                                         ox, oy, oz, dx, dy, dz, best_t)
+    for k in range(obj.shape[0]):
+        px = cx_w - obj[k, OBJ_POS]
+        py = cy_w - obj[k, OBJ_POS + 1]
+        pz = cz_w - obj[k, OBJ_POS + 2]
+        bnd = obj[k, OBJ_BOUND]
+        bproj = -(px * dwx + py * dwy + pz * dwz)
+        c2 = px * px + py * py + pz * pz - bproj * bproj
+        if c2 > bnd * bnd:
+            continue  # the ray misses the bounding sphere
+        half = math.sqrt(bnd * bnd - c2)
+        if bproj + half <= _TMIN or bproj - half >= best_t:
+            continue
+        r0 = obj[k, OBJ_R]
+        r1 = obj[k, OBJ_R + 1]
+        r2 = obj[k, OBJ_R + 2]
+        r3 = obj[k, OBJ_R + 3]
+        r4 = obj[k, OBJ_R + 4]
+        r5 = obj[k, OBJ_R + 5]
+        r6 = obj[k, OBJ_R + 6]
+        r7 = obj[k, OBJ_R + 7]
+        r8 = obj[k, OBJ_R + 8]
+        ox = r0 * px + r1 * py + r2 * pz
+        oy = r3 * px + r4 * py + r5 * pz
+        oz = r6 * px + r7 * py + r8 * pz
+        dx = r0 * dwx + r1 * dwy + r2 * dwz
+        dy = r3 * dwx + r4 * dwy + r5 * dwz
+        dz = r6 * dwx + r7 * dwy + r8 * dwz
+        kind = obj[k, OBJ_KIND]
+        sx = obj[k, OBJ_SIZE]
+        sy = obj[k, OBJ_SIZE + 1]
+        if kind == 0.0:
+            t, nx, ny, nz, u, v = _hit_plane(sx, sy, ox, oy, oz, dx, dy, dz, best_t)
+        elif kind == 1.0:
+            t, nx, ny, nz, u, v = _hit_box(sx, sy, obj[k, OBJ_SIZE + 2], ox, oy, oz, dx, dy, dz, best_t)
+        elif kind == 2.0:
+            t, nx, ny, nz, u, v = _hit_sphere(sx, ox, oy, oz, dx, dy, dz, best_t)
+        else:
+            t, nx, ny, nz, u, v = _hit_heightfield(sx, sy, obj[k, OBJ_HMIN], obj[k, OBJ_HMAX], hf_atlas,
+                                                   int(obj[k, OBJ_HF]), ox, oy, oz, dx, dy, dz, best_t)
         if t < best_t:
             best_t = t
             best_id = k
             # back to world axes: n_w = R_wlᵀ n_l
-            bnx = R[0, 0] * nx + R[1, 0] * ny + R[2, 0] * nz
-            bny = R[0, 1] * nx + R[1, 1] * ny + R[2, 1] * nz
-            bnz = R[0, 2] * nx + R[1, 2] * ny + R[2, 2] * nz
+            bnx = r0 * nx + r3 * ny + r6 * nz
+            bny = r1 * nx + r4 * ny + r7 * nz
+            bnz = r2 * nx + r5 * ny + r8 * nz
             bu = u
             bv = v
     if best_id < 0:
         return _INF, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1
-    ti = tex_index[best_id]
+    ti = int(obj[best_id, OBJ_TEX])
     ts = tex_atlas.shape[1]
-    albedo = _bilinear_wrap(tex_atlas[ti], bu / tex_size[ti, 0] * ts, bv / tex_size[ti, 1] * ts)
+    albedo = _bilinear_wrap(tex_atlas, ti, bu / obj[best_id, OBJ_TEXSIZE] * ts,
+                            bv / obj[best_id, OBJ_TEXSIZE + 1] * ts)
     return (best_t, cx_w + best_t * dwx, cy_w + best_t * dwy, cz_w + best_t * dwz, bnx, bny, bnz, albedo, best_id)
 
 
-@nb.njit(cache=True, parallel=True)
-def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, kinds, R_wl, pos, sizes, hf_index, hf_atlas, hf_range,
-                     tex_index, tex_atlas, tex_size, out_z, out_X, out_n, out_albedo, out_id):
+@nb.njit(cache=True, error_model="numpy", parallel=True)
+def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id):
     """Cast one ray a pixel of a pinhole camera (pose R_cw: camera → world, centre c_w).
 
-    Fills ``out_z`` (depth along the optical axis, inf when nothing is hit), ``out_X`` / ``out_n``
-    (world hit point and unit normal, [H, W, 3]), ``out_albedo`` and ``out_id`` (object index, -1).
+    ``obj`` is the packed object table (columns ``OBJ_*``; R is world → local). Fills ``out_z``
+    (depth along the optical axis, inf when nothing is hit), ``out_X`` / ``out_n`` (world hit
+    point and unit normal, [H, W, 3]), ``out_albedo`` and ``out_id`` (object index, -1).
     """
     h, w = out_z.shape
     for yy in nb.prange(h):
@@ -228,9 +296,8 @@ def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, kinds, R_wl, pos, sizes, hf_inde
             dwx = R_cw[0, 0] * ux + R_cw[0, 1] * uy + R_cw[0, 2] * uz
             dwy = R_cw[1, 0] * ux + R_cw[1, 1] * uy + R_cw[1, 2] * uz
             dwz = R_cw[2, 0] * ux + R_cw[2, 1] * uy + R_cw[2, 2] * uz
-            t, X0, X1, X2, n0, n1, n2, alb, oid = _cast_one(c_w[0], c_w[1], c_w[2], dwx, dwy, dwz, kinds, R_wl,
-                                                            pos, sizes, hf_index, hf_atlas, hf_range, tex_index,
-                                                            tex_atlas, tex_size)
+            t, X0, X1, X2, n0, n1, n2, alb, oid = _cast_one(c_w[0], c_w[1], c_w[2], dwx, dwy, dwz, obj, hf_atlas,
+                                                            tex_atlas)
             out_id[yy, xx] = oid
             out_albedo[yy, xx] = alb
             out_z[yy, xx] = t * uz
@@ -242,7 +309,7 @@ def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, kinds, R_wl, pos, sizes, hf_inde
             out_n[yy, xx, 2] = n2
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def shade_kernel(X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy,
                  shadow, sfx, sfy, scx, scy, power, out_A, out_P):
     """Ambient and projector irradiance of each camera pixel (DESIGN §5).
@@ -291,14 +358,14 @@ def shade_kernel(X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, patte
 
 
 # ------------------------------------------------------------------------------------------- event pixel
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _lf(s, la, b, tau, k):
     if tau > 0.0:
         return la + b * (s - tau) + k * math.exp(-s / tau)
     return la + b * s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _crossing(level, dt, la, b, tau, k, lf0, lf_end, drift):
     """Time s in [0, dt] at which lf(s) + drift·s reaches ``level`` (bracketed Newton)."""
     g0 = (lf0 if tau > 0.0 else la) - level
@@ -338,7 +405,7 @@ def _crossing(level, dt, la, b, tau, k, lf0, lf_end, drift):
     return s
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def event_block_kernel(A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off,
                        log_eps, use_pr, bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap,
                        out_t, out_i, out_p, counts):
@@ -384,10 +451,10 @@ def event_block_kernel(A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, las
             drift = leak_hz * con
             for j in range(n_steps):
                 g = g_idx[j]
-                a0 = A[g, i]
-                a1 = A[g + 1, i]
-                p0 = P[g, i]
-                p1 = P[g + 1, i]
+                a0 = np.float64(A[g, i])
+                a1 = np.float64(A[g + 1, i])
+                p0 = np.float64(P[g, i])
+                p1 = np.float64(P[g + 1, i])
                 ia = (a0 + (a1 - a0) * fa[j]) * aa[j] + (p0 + (p1 - p0) * fa[j]) * ma[j]
                 ib = (a0 + (a1 - a0) * fb[j]) * ab[j] + (p0 + (p1 - p0) * fb[j]) * mb[j]
                 la = math.log(ia + log_eps)
@@ -439,7 +506,7 @@ def event_block_kernel(A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, las
         counts[r] = cap + 1 if overflow else c
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def readout_kernel(t_in, period_s, max_delay_s, last_out, out_t, keep):
     """Serve time-sorted events through an arbiter of fixed throughput (one event per ``period_s``).
 

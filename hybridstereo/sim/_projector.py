@@ -10,7 +10,7 @@ import numpy as np
 from ._settings import ProjectorSettings
 
 _PATTERN_PX_PER_DEG = 8.0
-_SHADOW_PX_PER_DEG = 4.0
+_SHADOW_PX_PER_DEG = 3.0
 
 
 @dataclass(frozen=True, eq=False)

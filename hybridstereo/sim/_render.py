@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels import cast_rays_kernel, shade_kernel
+from ._kernels import (OBJ_BOUND, OBJ_COLUMNS, OBJ_HF, OBJ_HMAX, OBJ_HMIN, OBJ_KIND, OBJ_POS, OBJ_R, OBJ_SIZE,
+                       OBJ_TEX, OBJ_TEXSIZE, cast_rays_kernel, shade_kernel)
 from ._projector import DotPattern, shadow_map_intrinsics
 from ._scene import Scene, rotation_matrix
 from ._settings import ProjectorSettings, RigSettings
@@ -94,32 +95,41 @@ class RaycastSource:
         self.pattern = pattern
         objs = scene.objects
         k = len(objs)
-        self._kinds = np.array([o.kind_code for o in objs], dtype=np.int64)
-        self._sizes = np.array([o.size_m for o in objs], dtype=np.float64)
         tex = []
-        tex_size = []
         for o in objs:
             img = o.texture.image
             if img.shape != (_TEX, _TEX):
                 img = resize(img, (_TEX, _TEX), order=1, anti_aliasing=False)
             tex.append(img.astype(np.float64))
-            tex_size.append(o.texture.size_m)
         self._tex_atlas = np.ascontiguousarray(np.stack(tex))
-        self._tex_size = np.array(tex_size, dtype=np.float64)
-        self._tex_index = np.arange(k, dtype=np.int64)
         hfs = [o.heights_m for o in objs if o.heights_m is not None]
         hshape = (max((h.shape[0] for h in hfs), default=2), max((h.shape[1] for h in hfs), default=2))
         atlas = np.zeros((max(len(hfs), 1),) + hshape)
-        self._hf_index = np.full(k, -1, dtype=np.int64)
-        self._hf_range = np.zeros((k, 2))
+        table = np.zeros((k, OBJ_COLUMNS))
         j = 0
         for i, o in enumerate(objs):
-            if o.heights_m is not None:
+            sx, sy, sz = o.size_m
+            table[i, OBJ_KIND] = o.kind_code
+            table[i, OBJ_SIZE:OBJ_SIZE + 3] = o.size_m
+            table[i, OBJ_HF] = 0
+            if o.kind == "plane":
+                bound = 0.5 * np.hypot(sx, sy)
+            elif o.kind == "box":
+                bound = 0.5 * np.sqrt(sx * sx + sy * sy + sz * sz)
+            elif o.kind == "sphere":
+                bound = sx
+            else:
                 h = o.heights_m
                 atlas[j] = resize(h, hshape, order=1) if h.shape != hshape else h
-                self._hf_index[i] = j
-                self._hf_range[i] = (atlas[j].min(), atlas[j].max())
+                table[i, OBJ_HF] = j
+                table[i, OBJ_HMIN] = atlas[j].min()
+                table[i, OBJ_HMAX] = atlas[j].max()
+                bound = np.sqrt(0.25 * (sx * sx + sy * sy) + np.abs(atlas[j]).max() ** 2)
                 j += 1
+            table[i, OBJ_BOUND] = bound * 1.0001 + 1e-6
+            table[i, OBJ_TEX] = i
+            table[i, OBJ_TEXSIZE:OBJ_TEXSIZE + 2] = o.texture.size_m
+        self._table = table
         self._hf_atlas = atlas
         R_p = rotation_matrix(np.array([np.radians(projector.pitch_deg), np.radians(projector.yaw_deg), 0.0]))
         self._R_cp = R_p  # projector → left camera
@@ -129,25 +139,23 @@ class RaycastSource:
         self.n_renders = 0
 
     # ------------------------------------------------------------------ geometry at time t
-    def _object_arrays(self, t_s: float):
-        R_wl = np.empty((len(self.scene.objects), 3, 3))
-        pos = np.empty((len(self.scene.objects), 3))
+    def _object_arrays(self, t_s: float) -> np.ndarray:
+        """The packed object table with the poses at ``t_s`` (R world → local)."""
+        table = self._table.copy()
         for i, o in enumerate(self.scene.objects):
             R, p = o.pose(t_s)
-            R_wl[i] = R.T
-            pos[i] = p
-        return R_wl, pos
+            table[i, OBJ_R:OBJ_R + 9] = R.T.ravel()
+            table[i, OBJ_POS:OBJ_POS + 3] = p
+        return table
 
-    def _cast(self, R_cw, c_w, fx, fy, cx, cy, width, height, arrays):
-        R_wl, pos = arrays
+    def _cast(self, R_cw, c_w, fx, fy, cx, cy, width, height, table):
         z = np.empty((height, width))
         X = np.empty((height, width, 3))
         n = np.empty((height, width, 3))
         alb = np.empty((height, width))
         oid = np.empty((height, width), dtype=np.int64)
-        cast_rays_kernel(np.ascontiguousarray(R_cw), np.ascontiguousarray(c_w), float(fx), float(fy), float(cx),
-                         float(cy), self._kinds, R_wl, pos, self._sizes, self._hf_index, self._hf_atlas,
-                         self._hf_range, self._tex_index, self._tex_atlas, self._tex_size, z, X, n, alb, oid)
+        cast_rays_kernel(np.ascontiguousarray(R_cw), np.ascontiguousarray(c_w, dtype=np.float64), float(fx),
+                         float(fy), float(cx), float(cy), table, self._hf_atlas, self._tex_atlas, z, X, n, alb, oid)
         return z, X, n, alb, oid
 
     def sample(self, t_s: float) -> ViewSample:

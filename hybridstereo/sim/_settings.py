@@ -111,10 +111,10 @@ class ProjectorSettings:
     """
 
     enabled: bool = True
-    power: float = 2.0
+    power: float = 1.5
     fov_deg: tuple[float, float] = (91.0, 65.0)
-    n_dots: int = 16000
-    dot_sigma_deg: float = 0.22
+    n_dots: int = 5000
+    dot_sigma_deg: float = 0.12
     background: float = 0.02
     modulation: str = "square"
     f_mod_hz: float = 60.0
