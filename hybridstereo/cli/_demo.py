@@ -4,9 +4,11 @@ from __future__ import annotations
 
 
 def register(subparsers):
-    parser = subparsers.add_parser("demo", help="simulate stereo events, run the matchers, write figures and a report")
-    parser.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the scene")
+    parser = subparsers.add_parser("demo", help="simulate stereo events, run both tracks, write figures and a report")
+    parser.add_argument("--out", default="out/demo", help="output folder (default: out/demo); reruns reuse it")
+    parser.add_argument("--duration", type=float, default=0.4, metavar="SECONDS",
+                        help="length of each simulated sequence (default 0.4 s, 8 labels)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the scenes")
     parser.set_defaults(func=run)
     return parser
 
@@ -14,5 +16,5 @@ def register(subparsers):
 def run(args) -> int:
     from .._demo import run_demo
 
-    run_demo(args.out, seed=args.seed)
+    run_demo(args.out, duration_s=args.duration, seed=args.seed)
     return 0

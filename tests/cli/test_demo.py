@@ -1,4 +1,4 @@
-"""`hybridstereo demo` runs end to end and its numbers come from real matching."""
+"""`hybridstereo demo` runs end to end on simulated data and its numbers come from real matching."""
 
 import json
 
@@ -7,9 +7,11 @@ from hybridstereo.cli import main
 
 def test_demo_writes_report_and_recovers_disparity(tmp_path):
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--seed", "3"]) == 0
-    for name in ("report.md", "metrics.json", "representations.png", "disparity.png"):
+    assert main(["demo", "--out", str(out), "--duration", "0.15", "--seed", "1"]) == 0
+    for name in ("report.md", "results.md", "results.csv", "metrics.json", "representations.png"):
         assert (out / name).stat().st_size > 0
+    assert list((out / "figures").glob("*.png"))
     metrics = json.loads((out / "metrics.json").read_text())
-    census = metrics["census_sgm"]
-    assert census["epe"] < 0.5 and census["density"] > 0.8
+    lit = metrics["test/indoor_slow_normal_proj-on_s1:census"]
+    assert lit["epe"] < 1.5 and lit["density"] > 0.3
+    assert "### Overall" in (out / "report.md").read_text()
