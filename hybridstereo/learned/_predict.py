@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from .._errors import ShapeError
+from ._data import keep_torch_threads
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._weights import MODELS, load_weights, shipped_weights_path
@@ -62,7 +63,8 @@ def _stream_inputs(left, right, net, times_us, window_us):
         s = net.settings
         offsets = np.arange(s.num_bins) - (s.num_bins - 1 if s.window == "causal" else s.reference_bin)
         ends = times[:, None] + offsets[None, :] * window
-    images = [paper_image(stream, times_us=ends.ravel(), window_us=window) for stream in (left, right)]
+    with keep_torch_threads():
+        images = [paper_image(stream, times_us=ends.ravel(), window_us=window) for stream in (left, right)]
     shape = (times.size, *ends.shape[1:], *images[0].shape[1:])
     batched = np.ndim(times_us) > 0
     return [torch.from_numpy(im.reshape(shape).squeeze(1) if isinstance(net, ActiveEventNet) else im.reshape(shape))

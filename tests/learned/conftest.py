@@ -4,6 +4,16 @@ import pytest
 import torch
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _one_intra_op_thread():
+    """Run these small models on one thread: on a loaded shared CPU two OpenMP threads were ~40× slower
+    (barrier spinning); one thread keeps the suite's time predictable. Results do not depend on it."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
 @pytest.fixture(params=["cpu"])
 def device(request):
     """Device the tests run on (CUDA is added when a GPU is lent)."""

@@ -1,0 +1,67 @@
+"""``hybridstereo train``: train ActiveEventNet / ActiveEventNet+ on a dataset folder (resumable)."""
+
+from __future__ import annotations
+
+
+def _crop_schedule(text: str):
+    """``"0:128x256,2000:256x320"`` → ((0, 128, 256), (2000, 256, 320)) (from_step:HEIGHTxWIDTH)."""
+    entries = []
+    for part in text.split(","):
+        start, size = part.split(":")
+        h, w = size.lower().split("x")
+        entries.append((int(start), int(h), int(w)))
+    return tuple(entries)
+
+
+def register(subparsers):
+    p = subparsers.add_parser("train", help="train ActiveEventNet(+) on DIR/{train,val} (resumes from OUT)",
+                              description="Train with the paper's loss and schedule; resumes from OUT/checkpoint.pt. "
+                                          "Multi-process: torchrun --nproc-per-node N -m hybridstereo train ...")
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset root written by simulate-dataset")
+    p.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder (checkpoint, metrics.csv, best.safetensors)")
+    p.add_argument("--cache", default=None, metavar="DIR", help="precomputed representations (default DIR/.cache/...)")
+    p.add_argument("--model", default="activeeventnet", choices=["activeeventnet", "activeeventnet_plus"])
+    p.add_argument("--max-disp", type=int, default=192)
+    p.add_argument("--cost-volume", default="dynamic", choices=["dynamic", "attention", "concat", "correlation"])
+    p.add_argument("--conv", default="mobilenet", choices=["mobilenet", "standard"])
+    p.add_argument("--temporal-cell", default="etc", choices=["etc", "etc_two_gate", "convgru", "convlstm"])
+    p.add_argument("--num-bins", type=int, default=3)
+    p.add_argument("--representation", default="paper_image")
+    p.add_argument("--window-us", type=int, default=None, help="bin length (default: label spacing)")
+    p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--epochs", type=int, default=50)
+    p.add_argument("--lr-milestones", default="10,12,14,16", help="epochs at which lr is halved")
+    p.add_argument("--crop-schedule", default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
+    p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--val-every", type=int, default=500)
+    p.add_argument("--val-samples", type=int, default=32)
+    p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS")
+    p.add_argument("--budget", default=None, help="stop this run after N steps ('500', '500steps') or time ('30m', '2h')")
+    p.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    p.add_argument("--device", default="auto")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    import torch
+
+    from ..learned._train import TrainSettings, parse_budget, train
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    settings = TrainSettings(
+        model=args.model, max_disp=args.max_disp, cost_volume=args.cost_volume, conv=args.conv,
+        temporal_cell=args.temporal_cell, num_bins=args.num_bins, representation=args.representation,
+        window_us=args.window_us, batch_size=args.batch_size, lr=args.lr, epochs=args.epochs,
+        lr_milestones=tuple(int(v) for v in args.lr_milestones.split(",") if v),
+        crop_schedule=_crop_schedule(args.crop_schedule), precision=args.precision, seed=args.seed,
+        val_every=args.val_every, val_max_samples=args.val_samples, checkpoint_every_s=args.checkpoint_every)
+    steps, minutes = parse_budget(args.budget)
+    summary = train(settings, args.data, args.out, cache_dir=args.cache, budget_steps=steps, budget_minutes=minutes,
+                    device=args.device)
+    print(f"{summary['out_dir']}: step {summary['step']}/{summary['total_steps']}, last loss {summary['last_loss']:.4f}, "
+          f"best val EPE {summary['best_val_epe']:.4f}")
+    return 0

@@ -1,0 +1,351 @@
+"""Training of ActiveEventNet / ActiveEventNet+ (the paper's recipe, engineered for a small CPU budget).
+
+Loss: ``Σ_n w_n · SmoothL1(pred_n, gt)`` over pixels with finite ``0 < gt < max_disp``, stage weights
+0.5/0.5/0.7/1.0. Adam(0.9, 0.999), lr 1e-3 halved at epochs 10, 12, 14, 16. Random crops whose size
+follows a curriculum (small crops early). Every random choice (epoch order, crop offsets) is a pure
+function of ``(seed, step)``, so a run stopped and resumed from its checkpoint (model, optimiser,
+torch RNG state, step) continues exactly as the uninterrupted run. Multi-process data parallelism
+through ``torchrun`` (DistributedDataParallel; gloo on CPU, nccl on GPU): each rank takes its share
+of the global batch, rank 0 writes checkpoints, the CSV log and ``best.safetensors``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ._data import CachedSplit, precompute_split
+from ._errors import ModelSettingsError
+from ._models import ActiveEventNet, ActiveEventNetPlus
+from ._predict import pad_for_network
+from ._weights import save_weights
+
+CHECKPOINT = "checkpoint.pt"
+BEST = "best.safetensors"
+METRICS = "metrics.csv"
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Settings of :func:`train` (everything that decides the trained weights).
+
+    Attributes
+    ----------
+    model : {"activeeventnet", "activeeventnet_plus"}
+    max_disp, cost_volume, conv, temporal_cell, num_bins
+        Network settings (``num_bins`` only for ActiveEventNet+; ActiveEventNet uses one bin).
+    representation : str
+        ``"paper_image"`` or a function name of :mod:`hybridstereo.representations`.
+    window_us : int or None
+        Bin length; None = the median label spacing of the first training sequence.
+    batch_size : int
+        Global batch (split across ``torchrun`` ranks).
+    lr, epochs, lr_milestones, lr_gamma
+        Adam learning rate and its step schedule (epochs).
+    crop_schedule : tuple of (from_step, height, width)
+        Random-crop size from each step on (multiples of 16; clipped to the frame).
+    stage_weights : tuple of 4 floats
+    precision : {"fp32", "bf16"}
+        bf16 autocast for the forward pass.
+    seed : int
+    val_every : int
+        Steps between validations (and best-model selection on the validation split).
+    val_max_samples : int
+        Validation samples used (evenly spaced over the split).
+    checkpoint_every_s : float
+        Seconds between checkpoints (also written at the end of every run).
+    """
+
+    model: str = "activeeventnet"
+    max_disp: int = 192
+    cost_volume: str = "dynamic"
+    conv: str = "mobilenet"
+    temporal_cell: str = "etc"
+    num_bins: int = 3
+    representation: str = "paper_image"
+    window_us: int | None = None
+    batch_size: int = 4
+    lr: float = 1e-3
+    epochs: int = 50
+    lr_milestones: tuple = (10, 12, 14, 16)
+    lr_gamma: float = 0.5
+    crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
+    stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
+    precision: str = "fp32"
+    seed: int = 0
+    val_every: int = 500
+    val_max_samples: int = 32
+    checkpoint_every_s: float = 60.0
+
+    def __post_init__(self):
+        if self.model not in ("activeeventnet", "activeeventnet_plus"):
+            raise ModelSettingsError(f"model must be 'activeeventnet' or 'activeeventnet_plus', got {self.model!r}")
+        if self.precision not in ("fp32", "bf16"):
+            raise ModelSettingsError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
+        for name in ("batch_size", "epochs", "val_every", "val_max_samples"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ModelSettingsError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        if len(self.stage_weights) != 4:
+            raise ModelSettingsError(f"stage_weights must have 4 entries, got {self.stage_weights!r}")
+        if not self.crop_schedule or self.crop_schedule[0][0] != 0:
+            raise ModelSettingsError(f"crop_schedule must start at step 0, got {self.crop_schedule!r}")
+        for entry in self.crop_schedule:
+            if len(entry) != 3 or entry[1] % 16 or entry[2] % 16 or min(entry[1:]) < 16:
+                raise ModelSettingsError(f"crop_schedule entries are (from_step, height, width) with sizes "
+                                         f"multiples of 16, got {entry!r}")
+        if not self.lr > 0:
+            raise ModelSettingsError(f"lr must be positive, got {self.lr!r}")
+        self.build_model()  # validates the network settings
+
+    @property
+    def bins(self) -> int:
+        return self.num_bins if self.model == "activeeventnet_plus" else 1
+
+    def build_model(self, in_channels: int = 3):
+        """A freshly initialised network (weights from ``seed``, global RNG untouched)."""
+        common = dict(max_disp=self.max_disp, cost_volume=self.cost_volume, conv=self.conv, in_channels=in_channels)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.seed)
+            if self.model == "activeeventnet":
+                return ActiveEventNet(**common)
+            return ActiveEventNetPlus(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> "TrainSettings":
+        data = json.loads(text)
+        for f in fields(cls):
+            if isinstance(data.get(f.name), list):
+                data[f.name] = tuple(tuple(v) if isinstance(v, list) else v for v in data[f.name])
+        return cls(**data)
+
+
+def parse_budget(text: str | None) -> tuple[int | None, float | None]:
+    """``"500"`` / ``"500steps"`` → (500, None); ``"30m"`` / ``"2h"`` → (None, minutes)."""
+    if text is None:
+        return None, None
+    t = str(text).strip().lower()
+    try:
+        if t.endswith("steps"):
+            return int(t[:-5]), None
+        if t.endswith("m"):
+            return None, float(t[:-1])
+        if t.endswith("h"):
+            return None, 60.0 * float(t[:-1])
+        return int(t), None
+    except ValueError:
+        raise ModelSettingsError(f"budget must look like '500', '500steps', '30m' or '2h', got {text!r}") from None
+
+
+def paper_loss(predictions, gt, *, max_disp: int, weights=(0.5, 0.5, 0.7, 1.0)):
+    """``Σ w_n SmoothL1(pred_n, gt)`` over finite ``0 < gt < max_disp``; ``[B, H, W]`` each. Returns (loss, per-stage)."""
+    mask = torch.isfinite(gt) & (gt > 0) & (gt < max_disp)
+    target = torch.nan_to_num(gt)[mask]
+    if target.numel() == 0:  # keep every parameter in the graph (DDP) with a zero loss
+        zero = sum(p.sum() for p in predictions) * 0.0
+        return zero, [0.0] * len(predictions)
+    stage = [F.smooth_l1_loss(p.float()[mask], target) for p in predictions]
+    return sum(w * s for w, s in zip(weights, stage)), [float(s.detach()) for s in stage]
+
+
+def _crop_at(settings: TrainSettings, step: int, frame: tuple[int, int], min_width: int) -> tuple[int, int]:
+    h, w = next((h, w) for start, h, w in reversed(settings.crop_schedule) if step >= start)
+    h = min(h, 16 * (frame[0] // 16))
+    w = max(min(w, 16 * (frame[1] // 16)), min_width)
+    if w > frame[1]:
+        raise ModelSettingsError(f"frames {frame} are narrower than the {min_width} px the network needs (max_disp)")
+    return h, w
+
+
+def _batch(split: CachedSplit, settings: TrainSettings, step: int, rank: int, world: int, min_width: int):
+    n = len(split)
+    per_epoch = max(1, n // settings.batch_size)
+    epoch, j = divmod(step, per_epoch)
+    order = np.random.default_rng([settings.seed, epoch]).permutation(n)
+    ids = np.resize(order, per_epoch * settings.batch_size)[j * settings.batch_size:(j + 1) * settings.batch_size]
+    crop = _crop_at(settings, step, split.size, min_width)
+    offsets_rng = np.random.default_rng([settings.seed, epoch, j, 1])
+    offsets = [(int(offsets_rng.integers(0, split.size[0] - crop[0] + 1)),
+                int(offsets_rng.integers(0, split.size[1] - crop[1] + 1))) for _ in ids]
+    mine = list(zip(ids, offsets))[rank::world]
+    parts = [split.sample(int(i), crop=crop, offset=o) for i, o in mine]
+    left, right, gt = (torch.stack(x) for x in zip(*parts))
+    if settings.model == "activeeventnet":
+        left, right = left[:, 0], right[:, 0]
+    return left, right, gt, epoch, crop
+
+
+def _lr(settings: TrainSettings, epoch: int) -> float:
+    return settings.lr * settings.lr_gamma ** sum(epoch >= m for m in settings.lr_milestones)
+
+
+@torch.no_grad()
+def evaluate_split(model, split: CachedSplit, settings: TrainSettings, device) -> float:
+    """Mean per-frame EPE over finite ``0 < gt < max_disp`` on (a spaced subset of) ``split``."""
+    was_training = model.training
+    model.eval()
+    ids = np.unique(np.linspace(0, len(split) - 1, min(len(split), settings.val_max_samples)).round().astype(int))
+    errors = []
+    for i in ids:
+        left, right, gt = split.sample(int(i))
+        if settings.model == "activeeventnet":
+            left, right = left[0], right[0]
+        lp, top = pad_for_network(left[None].to(device), model.settings.num_disp)
+        rp, _ = pad_for_network(right[None].to(device), model.settings.num_disp)
+        pred = model(lp, rp)[0, top:, :gt.shape[1]].float().cpu()
+        mask = torch.isfinite(gt) & (gt > 0) & (gt < settings.max_disp)
+        if mask.any():
+            errors.append(float((pred[mask] - gt[mask]).abs().mean()))
+    model.train(was_training)
+    return float(np.mean(errors)) if errors else math.nan
+
+
+def _default_window(dataset_root) -> int:
+    from ..io.dataset import open_sequence
+
+    first = sorted(p for p in (Path(dataset_root) / "train").iterdir() if p.is_dir() and not p.name.startswith("."))[0]
+    times = open_sequence(first).label_times_us
+    if times.size < 2:
+        raise ModelSettingsError(f"{first}: fewer than 2 labels; pass window_us")
+    return int(np.median(np.diff(times)))
+
+
+def _save_checkpoint(path: Path, model, optimizer, step, best, settings):
+    tmp = path.with_suffix(".tmp")
+    torch.save({"step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "best_val_epe": best, "settings": settings.to_json(), "torch_rng": torch.get_rng_state()}, tmp)
+    tmp.replace(path)
+
+
+def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, budget_steps: int | None = None,
+          budget_minutes: float | None = None, device: str = "auto", progress: bool | None = None) -> dict:
+    """Train (or resume) a run in ``out_dir``; returns a summary dict.
+
+    Parameters
+    ----------
+    settings : TrainSettings
+    dataset_root : path
+        Dataset with ``train/`` and ``val/`` splits (``hybridstereo simulate-dataset``); the test
+        split is never read.
+    out_dir : path
+        Run folder: ``checkpoint.pt`` (resumed automatically when present; loaded with
+        ``weights_only=True``), ``metrics.csv``, ``best.safetensors`` (lowest validation EPE),
+        ``settings.json``.
+    cache_dir : path, optional
+        Precomputed representations (default ``dataset_root/.cache/<representation>-w<window>-T<bins>``).
+    budget_steps, budget_minutes : optional
+        Stop this run after so many steps / minutes (a checkpoint is written); the run can be resumed.
+    device : str
+        ``"auto"``: ``cuda:<LOCAL_RANK>`` when CUDA is available, else CPU.
+    progress : bool or None
+        tqdm bar (None: only on a terminal).
+    """
+    from tqdm import tqdm
+
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    if device == "auto":
+        device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if torch.cuda.is_available() else "cpu"
+    device = torch.device(device)
+    distributed = world > 1
+    if distributed and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    window_us = settings.window_us or _default_window(dataset_root)
+    cache = Path(cache_dir) if cache_dir else (Path(dataset_root) / ".cache" /
+                                               f"{settings.representation}-w{window_us}-T{settings.bins}")
+    if rank == 0:
+        for split in ("train", "val"):
+            precompute_split(dataset_root, split, cache, window_us=window_us, num_bins=settings.bins,
+                             representation=settings.representation)
+    if distributed:
+        torch.distributed.barrier()
+    train_split, val_split = CachedSplit(cache / "train"), CachedSplit(cache / "val")
+    model = settings.build_model(train_split.channels).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr, betas=(0.9, 0.999))
+    step, best = 0, math.inf
+    ckpt_path = out / CHECKPOINT
+    if ckpt_path.is_file():
+        ckpt = torch.load(ckpt_path, map_location=device, weights_only=True)
+        if TrainSettings.from_json(ckpt["settings"]) != settings:
+            raise ModelSettingsError(f"{ckpt_path}: was trained with other settings ({ckpt['settings']}); "
+                                     "use another out_dir or the same settings")
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        step, best = int(ckpt["step"]), float(ckpt["best_val_epe"])
+    if rank == 0:
+        (out / "settings.json").write_text(settings.to_json())
+    net = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
+    per_epoch = max(1, len(train_split) // settings.batch_size)
+    total = settings.epochs * per_epoch
+    stop_at = total if budget_steps is None else min(total, step + budget_steps)
+    t_start = last_ckpt = time.monotonic()
+    min_width = 16 * math.ceil(model.settings.max_disp / 16)
+    metrics = open(out / METRICS, "a", newline="") if rank == 0 else None
+    writer = csv.writer(metrics) if metrics else None
+    if writer and metrics.tell() == 0:
+        writer.writerow(["step", "epoch", "lr", "loss", "loss0", "loss1", "loss2", "loss3", "crop_h", "crop_w",
+                         "step_s", "val_epe"])
+    disable = (rank != 0) or (None if progress is None else not progress)  # None: only on a terminal
+    bar = tqdm(total=total, initial=step, disable=disable, desc=settings.model, file=sys.stderr)
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=settings.precision == "bf16")
+    last_loss = math.nan
+    try:
+        model.train()
+        while step < stop_at:
+            if budget_minutes is not None and (time.monotonic() - t_start) / 60 >= budget_minutes:
+                break
+            t0 = time.monotonic()
+            left, right, gt, epoch, crop = _batch(train_split, settings, step, rank, world, min_width)
+            lr = _lr(settings, epoch)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            with autocast:
+                preds = net(left.to(device), right.to(device), stages="all")
+            loss, stages = paper_loss(preds, gt.to(device), max_disp=settings.max_disp,
+                                      weights=settings.stage_weights)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            step += 1
+            last_loss = float(loss.detach())
+            val = ""
+            if step % settings.val_every == 0 or step == total:
+                if rank == 0:
+                    val_epe = evaluate_split(model, val_split, settings, device)
+                    val = f"{val_epe:.4f}"
+                    if val_epe < best:
+                        best = val_epe
+                        save_weights(model, out / BEST, metadata={"val_epe": val, "step": step,
+                                                                  "train_settings": settings.to_json()})
+            if writer:
+                writer.writerow([step, epoch, f"{lr:.3g}", f"{last_loss:.5f}", *(f"{s:.5f}" for s in stages),
+                                 *crop, f"{time.monotonic() - t0:.3f}", val])
+                metrics.flush()
+            bar.update(1)
+            bar.set_postfix(loss=f"{last_loss:.3f}", crop=f"{crop[0]}x{crop[1]}")
+            if rank == 0 and time.monotonic() - last_ckpt >= settings.checkpoint_every_s:
+                _save_checkpoint(ckpt_path, model, optimizer, step, best, settings)
+                last_ckpt = time.monotonic()
+        if rank == 0:
+            _save_checkpoint(ckpt_path, model, optimizer, step, best, settings)
+    finally:
+        bar.close()
+        if metrics:
+            metrics.close()
+    return {"step": step, "total_steps": total, "last_loss": last_loss, "best_val_epe": best, "out_dir": str(out),
+            "cache_dir": str(cache)}

@@ -1,0 +1,146 @@
+"""Training: paper loss, windows inside sequences, exact resume, CLI, budget; DDP (slow)."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hybridstereo.io.dataset import SequenceWriter
+from hybridstereo.learned import ModelSettingsError, load_weights
+from hybridstereo.learned._data import CachedSplit, precompute_split
+from hybridstereo.learned._train import TrainSettings, paper_loss, parse_budget, train
+from hybridstereo.synthetic import blinking_dot_pair
+
+HEIGHT, WIDTH, PERIOD_US = 48, 96, 10_000
+
+
+def _write_sequence(folder, seed, disparity_px):
+    disparity = np.full((HEIGHT, WIDTH), disparity_px, dtype=np.float32)
+    left, right, gt = blinking_dot_pair(disparity, duration_us=60_000, f_mod_hz=200.0, dot_density=0.3, rng=seed)
+    with SequenceWriter(folder, width=WIDTH, height=HEIGHT) as w:
+        w.append_events("left", left)
+        w.append_events("right", right)
+        for t in range(PERIOD_US, 60_001, PERIOD_US):
+            w.add_disparity(t, gt)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("dataset")
+    _write_sequence(root / "train" / "seq_a", 1, 4.0)
+    _write_sequence(root / "train" / "seq_b", 2, 6.0)
+    _write_sequence(root / "val" / "seq_c", 3, 5.0)
+    return root
+
+
+def tiny(**kwargs):
+    base = dict(max_disp=16, batch_size=2, crop_schedule=((0, 32, 48), (3, 32, 64)), val_every=2,
+                val_max_samples=2, epochs=2, seed=7)
+    return TrainSettings(**{**base, **kwargs})
+
+
+def test_paper_loss_known_answer():
+    gt = torch.tensor([[[1.0, 2.0, float("nan"), 0.0, 20.0]]])
+    exact = [gt.nan_to_num() for _ in range(4)]
+    loss, stages = paper_loss(exact, gt, max_disp=16)
+    assert float(loss) == 0.0 and stages == [0.0] * 4
+    off = [gt.nan_to_num() + 2.0 for _ in range(4)]  # |e| = 2 -> SmoothL1 = 1.5 on the 2 valid pixels
+    loss, stages = paper_loss(off, gt, max_disp=16)
+    assert stages == [1.5] * 4 and abs(float(loss) - 1.5 * 2.7) < 1e-6
+
+
+def test_precompute_windows_stay_inside_sequences(dataset, tmp_path):
+    folder = precompute_split(dataset, "train", tmp_path, window_us=PERIOD_US, num_bins=3)
+    split = CachedSplit(folder)
+    times = sorted({s["t_us"] for s in split.samples})
+    assert times[0] == 3 * PERIOD_US  # the first two labels would need bins before the first label window
+    assert len(split) == 2 * 4 and {s["sequence"] for s in split.samples} == {"seq_a", "seq_b"}
+    left, right, gt = split.sample(0, crop=(32, 48), offset=(8, 16))
+    assert left.shape == right.shape == (3, 3, 32, 48) and gt.shape == (32, 48)
+    from hybridstereo.representations import paper_image
+    from hybridstereo.io.dataset import open_sequence
+
+    seq = open_sequence(dataset / "train" / "seq_a")
+    t = split.samples[0]["t_us"]
+    expected = paper_image(seq.events("left"), times_us=[t - 2 * PERIOD_US, t - PERIOD_US, t], window_us=PERIOD_US)
+    assert torch.allclose(split.sample(0)[0], torch.from_numpy(expected), atol=1e-6)
+    assert np.array_equal(split.sample(0)[2].numpy(), seq.disparity(2), equal_nan=True)
+
+
+def test_resume_is_bit_exact(dataset, tmp_path):
+    settings = tiny()
+    first = train(settings, dataset, tmp_path / "split", cache_dir=tmp_path / "cache", budget_steps=2, progress=False)
+    assert first["step"] == 2
+    second = train(settings, dataset, tmp_path / "split", cache_dir=tmp_path / "cache", budget_steps=2, progress=False)
+    straight = train(settings, dataset, tmp_path / "straight", cache_dir=tmp_path / "cache", budget_steps=4,
+                     progress=False)
+    assert second["step"] == straight["step"] == 4
+    a = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
+    for k in b["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+    for sa, sb in zip(a["optimizer"]["state"].values(), b["optimizer"]["state"].values()):
+        assert torch.equal(sa["exp_avg"], sb["exp_avg"])
+    with open(tmp_path / "split" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in rows] == [1, 2, 3, 4]
+    assert [(int(r["crop_h"]), int(r["crop_w"])) for r in rows] == [(32, 48)] * 3 + [(32, 64)]  # curriculum
+    assert rows[1]["val_epe"] and float(rows[1]["val_epe"]) >= 0
+    best = load_weights(tmp_path / "split" / "best.safetensors")
+    assert best.settings.max_disp == 16
+    with pytest.raises(ModelSettingsError, match="other settings"):
+        train(tiny(seed=8), dataset, tmp_path / "split", cache_dir=tmp_path / "cache", budget_steps=1, progress=False)
+
+
+def test_plus_trains_and_cli(dataset, tmp_path):
+    from hybridstereo.cli import main
+
+    out = tmp_path / "plus"
+    rc = main(["train", "--data", str(dataset), "--out", str(out), "--model", "activeeventnet_plus",
+               "--num-bins", "2", "--max-disp", "16", "--batch-size", "2", "--crop-schedule", "0:32x48",
+               "--val-every", "1", "--val-samples", "1", "--budget", "1steps", "--window-us", str(PERIOD_US)])
+    assert rc == 0
+    assert json.loads((out / "settings.json").read_text())["model"] == "activeeventnet_plus"
+    assert (out / "best.safetensors").is_file()
+
+
+def test_settings_and_budget_validation():
+    assert parse_budget("30m") == (None, 30.0) and parse_budget("12") == (12, None)
+    assert parse_budget("5steps") == (5, None) and parse_budget("2h") == (None, 120.0)
+    with pytest.raises(ModelSettingsError):
+        parse_budget("soon")
+    with pytest.raises(ModelSettingsError):
+        tiny(crop_schedule=((0, 30, 64),))
+    with pytest.raises(ModelSettingsError):
+        tiny(model="psmnet")
+    with pytest.raises(ModelSettingsError):
+        tiny(max_disp=18)
+    assert TrainSettings.from_json(tiny().to_json()) == tiny()
+
+
+def _ddp_worker(rank, world, port, dataset, out):
+    import os
+
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank),
+                      LOCAL_RANK=str(rank))
+    torch.set_num_threads(1)
+    train(tiny(), dataset, out, budget_steps=2, progress=False, device="cpu")
+    torch.distributed.destroy_process_group()
+
+
+@pytest.mark.slow
+def test_ddp_two_processes_gloo(dataset, tmp_path):
+    """Run with ``pytest tests/learned -m slow``: two gloo ranks train two steps and rank 0 checkpoints."""
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    precompute_split(dataset, "train", dataset / ".cache" / f"paper_image-w{PERIOD_US}-T1", window_us=PERIOD_US)
+    mp.spawn(_ddp_worker, args=(2, port, dataset, tmp_path / "ddp"), nprocs=2, join=True)
+    ckpt = torch.load(tmp_path / "ddp" / "checkpoint.pt", weights_only=True)
+    assert ckpt["step"] == 2
