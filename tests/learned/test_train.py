@@ -120,27 +120,22 @@ def test_settings_and_budget_validation():
     assert TrainSettings.from_json(tiny().to_json()) == tiny()
 
 
-def _ddp_worker(rank, world, port, dataset, out):
-    import os
-
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank),
-                      LOCAL_RANK=str(rank))
-    torch.set_num_threads(1)
-    train(tiny(), dataset, out, budget_steps=2, progress=False, device="cpu")
-    torch.distributed.destroy_process_group()
-
-
 @pytest.mark.slow
-def test_ddp_two_processes_gloo(dataset, tmp_path):
-    """Run with ``pytest tests/learned -m slow``: two gloo ranks train two steps and rank 0 checkpoints."""
-    import socket
+def test_ddp_two_processes_gloo_via_torchrun(dataset, tmp_path):
+    """``pytest tests/learned -m slow``: ``torchrun --nproc-per-node 2`` (gloo) trains two steps, rank 0 checkpoints."""
+    import os
+    import subprocess
+    import sys
 
-    import torch.multiprocessing as mp
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    precompute_split(dataset, "train", dataset / ".cache" / f"paper_image-w{PERIOD_US}-T1", window_us=PERIOD_US)
-    mp.spawn(_ddp_worker, args=(2, port, dataset, tmp_path / "ddp"), nprocs=2, join=True)
-    ckpt = torch.load(tmp_path / "ddp" / "checkpoint.pt", weights_only=True)
+    out = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
+           "-m", "hybridstereo", "train", "--data", str(dataset), "--out", str(out), "--max-disp", "16",
+           "--batch-size", "2", "--crop-schedule", "0:32x48", "--val-every", "2", "--val-samples", "1",
+           "--budget", "2steps", "--threads", "1", "--device", "cpu", "--window-us", str(PERIOD_US)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
     assert ckpt["step"] == 2
+    with open(out / "metrics.csv") as f:
+        assert len(list(csv.DictReader(f))) == 2
