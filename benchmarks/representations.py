@@ -185,6 +185,9 @@ def main(argv=None) -> None:
         print(f"{name:34s} {threads:3d} {tm.median * 1e3:10.2f} {n / tm.median / 1e6:8.1f} "
               f"{n / tm.best / 1e6:10.1f}  {ratio}")
 
+    frame = tonic["ToFrame"](arr.copy())[0]
+    print(f"\ncount_image equals tonic ToFrame on these events: {np.array_equal(count_image(stream), frame)}")
+
     print("\nrecord access for a count kernel (1 thread):")
     numba.set_num_threads(1)
     for name, mevs in access_patterns(stream, args.repeats):
