@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ._kernels import _crossing, event_block_kernel, readout_kernel
+from ._kernels import PARALLEL_MIN_PIXELS, _crossing, event_block_kernel, event_block_kernel_serial, readout_kernel
 from ._settings import EventCameraSettings
 
 _PURPOSE_THRESHOLDS, _PURPOSE_INIT, _PURPOSE_SHOT, _PURPOSE_APS = 1, 2, 3, 4
@@ -144,7 +144,8 @@ class EventCamera:
             out_i = np.empty(n_ranges * cap, dtype=np.int64)
             out_p = np.empty(n_ranges * cap, dtype=np.uint8)
             counts = np.zeros(n_ranges, dtype=np.int64)
-            event_block_kernel(A, P, steps["g"], steps["fa"], steps["fb"], steps["ma"], steps["mb"], steps["aa"],
+            kernel = event_block_kernel if self.n_pixels >= PARALLEL_MIN_PIXELS else event_block_kernel_serial
+            kernel(A, P, steps["g"], steps["fa"], steps["fb"], steps["ma"], steps["mb"], steps["aa"],
                                steps["ab"], steps["ta"], steps["tb"], lf, ref, last_t, self.c_on, self.c_off,
                                c.log_eps, c.photoreceptor, c.bandwidth_hz, c.bandwidth_half_irradiance,
                                c.refractory_us * 1e-6, c.leak_hz, n_ranges, cap, out_t, out_i, out_p, counts)

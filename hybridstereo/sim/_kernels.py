@@ -15,6 +15,8 @@ import numpy as np
 
 _INF = np.inf
 _TMIN = 1e-6
+#: Below this many pixels the single-threaded twins run: starting threads costs more than it saves.
+PARALLEL_MIN_PIXELS = 20_000
 
 
 #: Columns of the packed object table (one row an object, float64).
@@ -276,6 +278,32 @@ def _cast_one(cx_w, cy_w, cz_w, dwx, dwy, dwz, obj, hf_atlas, tex_atlas):
     return (best_t, cx_w + best_t * dwx, cy_w + best_t * dwy, cz_w + best_t * dwz, bnx, bny, bnz, albedo, best_id)
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id):
+    h, w = out_z.shape
+    for xx in range(w):
+        ux = (xx - cx) / fx
+        uy = (yy - cy) / fy
+        nrm = math.sqrt(ux * ux + uy * uy + 1.0)
+        ux /= nrm
+        uy /= nrm
+        uz = 1.0 / nrm
+        dwx = R_cw[0, 0] * ux + R_cw[0, 1] * uy + R_cw[0, 2] * uz
+        dwy = R_cw[1, 0] * ux + R_cw[1, 1] * uy + R_cw[1, 2] * uz
+        dwz = R_cw[2, 0] * ux + R_cw[2, 1] * uy + R_cw[2, 2] * uz
+        t, X0, X1, X2, n0, n1, n2, alb, oid = _cast_one(c_w[0], c_w[1], c_w[2], dwx, dwy, dwz, obj, hf_atlas,
+                                                        tex_atlas)
+        out_id[yy, xx] = oid
+        out_albedo[yy, xx] = alb
+        out_z[yy, xx] = t * uz
+        out_X[yy, xx, 0] = X0
+        out_X[yy, xx, 1] = X1
+        out_X[yy, xx, 2] = X2
+        out_n[yy, xx, 0] = n0
+        out_n[yy, xx, 1] = n1
+        out_n[yy, xx, 2] = n2
+
+
 @nb.njit(cache=True, error_model="numpy", parallel=True)
 def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id):
     """Cast one ray a pixel of a pinhole camera (pose R_cw: camera → world, centre c_w).
@@ -284,29 +312,57 @@ def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z,
     (depth along the optical axis, inf when nothing is hit), ``out_X`` / ``out_n`` (world hit
     point and unit normal, [H, W, 3]), ``out_albedo`` and ``out_id`` (object index, -1).
     """
-    h, w = out_z.shape
-    for yy in nb.prange(h):
-        for xx in range(w):
-            ux = (xx - cx) / fx
-            uy = (yy - cy) / fy
-            nrm = math.sqrt(ux * ux + uy * uy + 1.0)
-            ux /= nrm
-            uy /= nrm
-            uz = 1.0 / nrm
-            dwx = R_cw[0, 0] * ux + R_cw[0, 1] * uy + R_cw[0, 2] * uz
-            dwy = R_cw[1, 0] * ux + R_cw[1, 1] * uy + R_cw[1, 2] * uz
-            dwz = R_cw[2, 0] * ux + R_cw[2, 1] * uy + R_cw[2, 2] * uz
-            t, X0, X1, X2, n0, n1, n2, alb, oid = _cast_one(c_w[0], c_w[1], c_w[2], dwx, dwy, dwz, obj, hf_atlas,
-                                                            tex_atlas)
-            out_id[yy, xx] = oid
-            out_albedo[yy, xx] = alb
-            out_z[yy, xx] = t * uz
-            out_X[yy, xx, 0] = X0
-            out_X[yy, xx, 1] = X1
-            out_X[yy, xx, 2] = X2
-            out_n[yy, xx, 0] = n0
-            out_n[yy, xx, 1] = n1
-            out_n[yy, xx, 2] = n2
+    for yy in nb.prange(out_z.shape[0]):
+        _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def cast_rays_kernel_serial(R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id):
+    """Single-threaded twin of :func:`cast_rays_kernel` (no thread start-up: for small inputs)."""
+    for yy in range(out_z.shape[0]):
+        _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id)
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _shade_row(yy, X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy, shadow, sfx, sfy, scx, scy, power, out_A, out_P):
+    h, w = oid.shape
+    sh, sw = shadow.shape
+    for xx in range(w):
+        if oid[yy, xx] < 0:
+            out_A[yy, xx] = ambient * background_albedo
+            out_P[yy, xx] = 0.0
+            continue
+        a = albedo[yy, xx]
+        out_A[yy, xx] = ambient * a
+        qx = X[yy, xx, 0] - c_p[0]
+        qy = X[yy, xx, 1] - c_p[1]
+        qz = X[yy, xx, 2] - c_p[2]
+        px = R_pw[0, 0] * qx + R_pw[0, 1] * qy + R_pw[0, 2] * qz
+        py = R_pw[1, 0] * qx + R_pw[1, 1] * qy + R_pw[1, 2] * qz
+        pz = R_pw[2, 0] * qx + R_pw[2, 1] * qy + R_pw[2, 2] * qz
+        value = 0.0
+        if pz > 1e-6:
+            sx = sfx * px / pz + scx
+            sy = sfy * py / pz + scy
+            if -0.5 <= sx <= sw - 0.5 and -0.5 <= sy <= sh - 0.5:
+                # lit unless every neighbouring shadow-map texel holds a clearly nearer surface
+                x0 = min(max(int(math.floor(sx)), 0), sw - 1)
+                y0 = min(max(int(math.floor(sy)), 0), sh - 1)
+                x1 = min(x0 + 1, sw - 1)
+                y1 = min(y0 + 1, sh - 1)
+                zmax = max(max(shadow[y0, x0], shadow[y0, x1]), max(shadow[y1, x0], shadow[y1, x1]))
+                if pz <= zmax * 1.01 + 2e-3:
+                    u = pfx * px / pz + pcx
+                    v = pfy * py / pz + pcy
+                    ph, pw_ = pattern.shape
+                    if -0.5 <= u <= pw_ - 0.5 and -0.5 <= v <= ph - 0.5:
+                        r2 = qx * qx + qy * qy + qz * qz
+                        r = math.sqrt(r2)
+                        cos = abs(n[yy, xx, 0] * qx + n[yy, xx, 1] * qy + n[yy, xx, 2] * qz) / r
+                        value = power * _bilinear_clamp(pattern, u, v) * a * cos / r2
+        out_P[yy, xx] = value
+
+
+# ------------------------------------------------------------------------------------------- event pixel
 
 
 @nb.njit(cache=True, error_model="numpy", parallel=True)
@@ -318,46 +374,17 @@ def shade_kernel(X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, patte
     projector sees the point (not outside its field of view, not behind a nearer surface of
     ``shadow``: projector-frame depth map). Pixels with no hit get background albedo and P = 0.
     """
-    h, w = oid.shape
-    sh, sw = shadow.shape
-    for yy in nb.prange(h):
-        for xx in range(w):
-            if oid[yy, xx] < 0:
-                out_A[yy, xx] = ambient * background_albedo
-                out_P[yy, xx] = 0.0
-                continue
-            a = albedo[yy, xx]
-            out_A[yy, xx] = ambient * a
-            qx = X[yy, xx, 0] - c_p[0]
-            qy = X[yy, xx, 1] - c_p[1]
-            qz = X[yy, xx, 2] - c_p[2]
-            px = R_pw[0, 0] * qx + R_pw[0, 1] * qy + R_pw[0, 2] * qz
-            py = R_pw[1, 0] * qx + R_pw[1, 1] * qy + R_pw[1, 2] * qz
-            pz = R_pw[2, 0] * qx + R_pw[2, 1] * qy + R_pw[2, 2] * qz
-            value = 0.0
-            if pz > 1e-6:
-                sx = sfx * px / pz + scx
-                sy = sfy * py / pz + scy
-                if -0.5 <= sx <= sw - 0.5 and -0.5 <= sy <= sh - 0.5:
-                    # lit unless every neighbouring shadow-map texel holds a clearly nearer surface
-                    x0 = min(max(int(math.floor(sx)), 0), sw - 1)
-                    y0 = min(max(int(math.floor(sy)), 0), sh - 1)
-                    x1 = min(x0 + 1, sw - 1)
-                    y1 = min(y0 + 1, sh - 1)
-                    zmax = max(max(shadow[y0, x0], shadow[y0, x1]), max(shadow[y1, x0], shadow[y1, x1]))
-                    if pz <= zmax * 1.01 + 2e-3:
-                        u = pfx * px / pz + pcx
-                        v = pfy * py / pz + pcy
-                        ph, pw_ = pattern.shape
-                        if -0.5 <= u <= pw_ - 0.5 and -0.5 <= v <= ph - 0.5:
-                            r2 = qx * qx + qy * qy + qz * qz
-                            r = math.sqrt(r2)
-                            cos = abs(n[yy, xx, 0] * qx + n[yy, xx, 1] * qy + n[yy, xx, 2] * qz) / r
-                            value = power * _bilinear_clamp(pattern, u, v) * a * cos / r2
-            out_P[yy, xx] = value
+    for yy in nb.prange(oid.shape[0]):
+        _shade_row(yy, X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy, shadow, sfx, sfy, scx, scy, power, out_A, out_P)
 
 
-# ------------------------------------------------------------------------------------------- event pixel
+@nb.njit(cache=True, error_model="numpy")
+def shade_kernel_serial(X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy,
+                 shadow, sfx, sfy, scx, scy, power, out_A, out_P):
+    """Single-threaded twin of :func:`shade_kernel` (no thread start-up: for small inputs)."""
+    for yy in range(oid.shape[0]):
+        _shade_row(yy, X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy, shadow, sfx, sfy, scx, scy, power, out_A, out_P)
+
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _lf(s, la, b, tau, k):
     if tau > 0.0:
@@ -405,6 +432,82 @@ def _crossing(level, dt, la, b, tau, k, lf0, lf_end, drift):
     return s
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _event_range(r, A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off, log_eps, use_pr, bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap, out_t, out_i, out_p, counts):
+    n_pix = lf.shape[0]
+    n_steps = ta.shape[0]
+    per = (n_pix + n_ranges - 1) // n_ranges
+    i0 = r * per
+    i1 = min(n_pix, i0 + per)
+    base = r * cap
+    c = 0
+    overflow = False
+    for i in range(i0, i1):
+        if overflow:
+            break
+        l_state = lf[i]
+        rf = ref[i]
+        lt = last_t[i]
+        con = c_on[i]
+        coff = c_off[i]
+        drift = leak_hz * con
+        for j in range(n_steps):
+            g = g_idx[j]
+            a0 = np.float64(A[g, i])
+            a1 = np.float64(A[g + 1, i])
+            p0 = np.float64(P[g, i])
+            p1 = np.float64(P[g + 1, i])
+            ia = (a0 + (a1 - a0) * fa[j]) * aa[j] + (p0 + (p1 - p0) * fa[j]) * ma[j]
+            ib = (a0 + (a1 - a0) * fb[j]) * ab[j] + (p0 + (p1 - p0) * fb[j]) * mb[j]
+            la = math.log(ia + log_eps)
+            lb = math.log(ib + log_eps)
+            dt = tb[j] - ta[j]
+            b = (lb - la) / dt
+            tau = 0.0
+            if use_pr:
+                im = 0.5 * (ia + ib)
+                tau = 1.0 / (2.0 * math.pi * bw_hz * im / (im + bw_half))
+            if tau > 0.0:
+                kk = l_state - la + b * tau
+                lf_end = la + b * (dt - tau) + kk * math.exp(-dt / tau)
+            else:
+                kk = 0.0
+                lf_end = lb
+            d_end = lf_end - (rf - drift * dt)
+            n_ev = 0
+            pol = 1
+            step_c = con
+            if d_end >= con:
+                n_ev = int(math.floor(d_end / con))
+            elif d_end <= -coff:
+                n_ev = int(math.floor(-d_end / coff))
+                pol = 0
+                step_c = -coff
+            if n_ev > 64:
+                n_ev = 64
+            for e in range(1, n_ev + 1):
+                level = rf + e * step_c
+                s = _crossing(level, dt, la, b, tau, kk, l_state, lf_end, drift)
+                t_ev = ta[j] + s
+                if t_ev >= lt + refractory_s:
+                    if c >= cap:
+                        overflow = True
+                        break
+                    out_t[base + c] = t_ev
+                    out_i[base + c] = i
+                    out_p[base + c] = pol
+                    c += 1
+                    lt = t_ev
+            if overflow:
+                break
+            rf = rf - drift * dt + n_ev * step_c
+            l_state = lf_end
+        lf[i] = l_state
+        ref[i] = rf
+        last_t[i] = lt
+    counts[r] = cap + 1 if overflow else c
+
+
 @nb.njit(cache=True, error_model="numpy", parallel=True)
 def event_block_kernel(A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off,
                        log_eps, use_pr, bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap,
@@ -431,80 +534,17 @@ def event_block_kernel(A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, las
     counts : ndarray, shape (n_ranges,), int64
         Events written per range; a range that overflows stops and reports ``cap + 1``.
     """
-    n_pix = lf.shape[0]
-    n_steps = ta.shape[0]
-    per = (n_pix + n_ranges - 1) // n_ranges
     for r in nb.prange(n_ranges):
-        i0 = r * per
-        i1 = min(n_pix, i0 + per)
-        base = r * cap
-        c = 0
-        overflow = False
-        for i in range(i0, i1):
-            if overflow:
-                break
-            l_state = lf[i]
-            rf = ref[i]
-            lt = last_t[i]
-            con = c_on[i]
-            coff = c_off[i]
-            drift = leak_hz * con
-            for j in range(n_steps):
-                g = g_idx[j]
-                a0 = np.float64(A[g, i])
-                a1 = np.float64(A[g + 1, i])
-                p0 = np.float64(P[g, i])
-                p1 = np.float64(P[g + 1, i])
-                ia = (a0 + (a1 - a0) * fa[j]) * aa[j] + (p0 + (p1 - p0) * fa[j]) * ma[j]
-                ib = (a0 + (a1 - a0) * fb[j]) * ab[j] + (p0 + (p1 - p0) * fb[j]) * mb[j]
-                la = math.log(ia + log_eps)
-                lb = math.log(ib + log_eps)
-                dt = tb[j] - ta[j]
-                b = (lb - la) / dt
-                tau = 0.0
-                if use_pr:
-                    im = 0.5 * (ia + ib)
-                    tau = 1.0 / (2.0 * math.pi * bw_hz * im / (im + bw_half))
-                if tau > 0.0:
-                    kk = l_state - la + b * tau
-                    lf_end = la + b * (dt - tau) + kk * math.exp(-dt / tau)
-                else:
-                    kk = 0.0
-                    lf_end = lb
-                d_end = lf_end - (rf - drift * dt)
-                n_ev = 0
-                pol = 1
-                step_c = con
-                if d_end >= con:
-                    n_ev = int(math.floor(d_end / con))
-                elif d_end <= -coff:
-                    n_ev = int(math.floor(-d_end / coff))
-                    pol = 0
-                    step_c = -coff
-                if n_ev > 64:
-                    n_ev = 64
-                for e in range(1, n_ev + 1):
-                    level = rf + e * step_c
-                    s = _crossing(level, dt, la, b, tau, kk, l_state, lf_end, drift)
-                    t_ev = ta[j] + s
-                    if t_ev >= lt + refractory_s:
-                        if c >= cap:
-                            overflow = True
-                            break
-                        out_t[base + c] = t_ev
-                        out_i[base + c] = i
-                        out_p[base + c] = pol
-                        c += 1
-                        lt = t_ev
-                if overflow:
-                    break
-                rf = rf - drift * dt + n_ev * step_c
-                l_state = lf_end
-            lf[i] = l_state
-            ref[i] = rf
-            last_t[i] = lt
-        counts[r] = cap + 1 if overflow else c
+        _event_range(r, A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off, log_eps, use_pr, bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap, out_t, out_i, out_p, counts)
 
+
+@nb.njit(cache=True, error_model="numpy")
+def event_block_kernel_serial(A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off,
+                       log_eps, use_pr, bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap,
+                       out_t, out_i, out_p, counts):
+    """Single-threaded twin of :func:`event_block_kernel` (no thread start-up: for small inputs)."""
+    for r in range(n_ranges):
+        _event_range(r, A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off, log_eps, use_pr, bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap, out_t, out_i, out_p, counts)
 
 @nb.njit(cache=True, error_model="numpy")
 def readout_kernel(t_in, period_s, max_delay_s, last_out, out_t, keep):

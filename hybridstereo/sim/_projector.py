@@ -10,7 +10,7 @@ import numpy as np
 from ._settings import ProjectorSettings
 
 _PATTERN_PX_PER_DEG = 8.0
-_SHADOW_PX_PER_DEG = 3.0
+_SHADOW_TO_CAMERA = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,9 +75,15 @@ def make_dot_pattern(settings: ProjectorSettings, rng=None) -> DotPattern:
     return DotPattern(img.astype(np.float32), fx, fy, cx, cy)
 
 
-def shadow_map_intrinsics(settings: ProjectorSettings) -> tuple[int, int, float, float, float, float]:
-    """(width, height, fx, fy, cx, cy) of the projector's depth (shadow) map."""
-    return _intrinsics(settings.fov_deg, _SHADOW_PX_PER_DEG)
+def shadow_map_intrinsics(settings: ProjectorSettings, camera_focal_px: float
+                          ) -> tuple[int, int, float, float, float, float]:
+    """(width, height, fx, fy, cx, cy) of the projector's depth (shadow) map.
+
+    Its angular resolution is half the camera's (``0.5 · focal_px`` pixels a radian); the
+    shadow test takes the farthest of 2 × 2 texels, so edges stay sharp at the camera's scale.
+    """
+    px_per_deg = max(0.5, _SHADOW_TO_CAMERA * camera_focal_px * math.pi / 180.0)
+    return _intrinsics(settings.fov_deg, px_per_deg)
 
 
 def square_edges(settings: ProjectorSettings, t0_s: float, t1_s: float) -> np.ndarray:

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._kernels import (OBJ_BOUND, OBJ_COLUMNS, OBJ_HF, OBJ_HMAX, OBJ_HMIN, OBJ_KIND, OBJ_POS, OBJ_R, OBJ_SIZE,
-                       OBJ_TEX, OBJ_TEXSIZE, cast_rays_kernel, shade_kernel)
+                       OBJ_TEX, OBJ_TEXSIZE, PARALLEL_MIN_PIXELS, cast_rays_kernel, cast_rays_kernel_serial,
+                       shade_kernel, shade_kernel_serial)
 from ._projector import DotPattern, shadow_map_intrinsics
 from ._scene import Scene, rotation_matrix
 from ._settings import ProjectorSettings, RigSettings
@@ -134,7 +135,7 @@ class RaycastSource:
         R_p = rotation_matrix(np.array([np.radians(projector.pitch_deg), np.radians(projector.yaw_deg), 0.0]))
         self._R_cp = R_p  # projector → left camera
         self._c_p_cam = np.asarray(projector.offset_m, dtype=np.float64)
-        self._shadow_intr = shadow_map_intrinsics(projector)
+        self._shadow_intr = shadow_map_intrinsics(projector, rig.focal_px)
         self.is_static = scene.is_static
         self.n_renders = 0
 
@@ -154,7 +155,8 @@ class RaycastSource:
         n = np.empty((height, width, 3))
         alb = np.empty((height, width))
         oid = np.empty((height, width), dtype=np.int64)
-        cast_rays_kernel(np.ascontiguousarray(R_cw), np.ascontiguousarray(c_w, dtype=np.float64), float(fx),
+        kernel = cast_rays_kernel if width * height >= PARALLEL_MIN_PIXELS else cast_rays_kernel_serial
+        kernel(np.ascontiguousarray(R_cw), np.ascontiguousarray(c_w, dtype=np.float64), float(fx),
                          float(fy), float(cx), float(cy), table, self._hf_atlas, self._tex_atlas, z, X, n, alb, oid)
         return z, X, n, alb, oid
 
@@ -183,7 +185,8 @@ class RaycastSource:
             z, X, n, alb, oid = self._cast(R_wc, c_cam, rig.focal_px, rig.focal_px, rig.cx, rig.cy, w, h, arrays)
             A = np.empty((h, w))
             Pr = np.empty((h, w))
-            shade_kernel(X, n, alb, oid, float(self.scene.ambient), float(self.scene.background_albedo),
+            shade = shade_kernel if w * h >= PARALLEL_MIN_PIXELS else shade_kernel_serial
+            shade(X, n, alb, oid, float(self.scene.ambient), float(self.scene.background_albedo),
                          np.ascontiguousarray(R_wp.T), c_p, pat.image, pat.fx, pat.fy, pat.cx, pat.cy,
                          shadow, sfx, sfy, scx, scy, float(power), A, Pr)
             amb[cam] = A

@@ -97,7 +97,7 @@ class StereoPairSource:
         r2 = (q ** 2).sum(-1)
         cos = np.abs((nrm * q).sum(-1)) / np.sqrt(r2)
         # projector shadows from a projector depth map of the point cloud (min z per texel)
-        sw, sh, sfx, sfy, scx, scy = shadow_map_intrinsics(pj)
+        sw, sh, sfx, sfy, scx, scy = shadow_map_intrinsics(pj, rig.focal_px)
         ok = np.isfinite(Z) & (q[..., 2] > 1e-6)
         with np.errstate(invalid="ignore", divide="ignore"):
             su = np.rint(sfx * q[..., 0] / q[..., 2] + scx)
