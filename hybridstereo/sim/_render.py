@@ -42,8 +42,8 @@ def disparity_from_depths(depth_left_m: np.ndarray, depth_right_m: np.ndarray, *
     """Left-view disparity ``f·B/Z`` with NaN where the point is missing or hidden in the right view.
 
     A left pixel (x, y) at depth Z is visible on the right when ``x − d`` lies on the sensor and the
-    right depth there (linearly interpolated between the two nearest columns, or either of them)
-    agrees with Z within ``rel_tol``.
+    right depth there (linearly interpolated between the two nearest columns, or at the nearest
+    column) agrees with Z within ``rel_tol``.
 
     Parameters
     ----------
@@ -70,8 +70,9 @@ def disparity_from_depths(depth_left_m: np.ndarray, depth_right_m: np.ndarray, *
     with np.errstate(invalid="ignore"):
         frac = np.clip(xr - x0, 0, 1)
         zi = z0 * (1 - frac) + z1 * frac
+        zn = np.where(frac < 0.5, z0, z1)
         close = lambda z: np.abs(z - zl) <= rel_tol * zl  # noqa: E731
-        visible = ok & (close(zi) | close(z0) | close(z1))
+        visible = ok & (close(zi) | close(zn))
     out = np.where(visible, d, np.nan).astype(np.float32)
     return out
 
