@@ -246,6 +246,19 @@ def pattern_evidence(pattern, *, window: tuple[int, int] = (7, 9)) -> np.ndarray
     return out.reshape(arr.shape)
 
 
+def _first_frequency(stream: EventStream, times: np.ndarray, hist_us: int, f_min_hz: float = 10.0):
+    """f_mod from the history before the first bin end that has one period of ``f_min_hz``.
+
+    Causal for that bin and all later ones; earlier bins (too little history) use it too.
+    Returns None when no bin has enough history.
+    """
+    for t in times:
+        past = stream.window(int(t) - hist_us, int(t))
+        if len(past) >= 2 and (int(past.t[-1]) - int(past.t[0])) * 1e-6 >= 1.0 / f_min_hz:
+            return estimate_modulation(past, f_min_hz=f_min_hz)[0]
+    return None
+
+
 def pattern_sgm(left: EventStream, right: EventStream, times_us, window_us: int, *, f_mod=None,
                 sharpness: float = 4.0, min_evidence: float = 0.02, clock_sync: bool = True,
                 return_confidence: bool = False, **census_kwargs):
@@ -260,8 +273,9 @@ def pattern_sgm(left: EventStream, right: EventStream, times_us, window_us: int,
         Bin length (µs).
     f_mod : float, optional
         Projector frequency; when None it is estimated once from the left events of the
-        0.5 s before the first bin. Each bin's phases come from the 0.5 s before its end
-        (causal).
+        0.5 s before the first bin end with at least 0.1 s of history (bins before it,
+        if any, reuse that estimate). Each bin's phases come from the 0.5 s before its
+        end (causal).
     sharpness : float
         Phase kernel concentration (see :func:`pattern_image`).
     min_evidence : float
@@ -287,9 +301,8 @@ def pattern_sgm(left: EventStream, right: EventStream, times_us, window_us: int,
     times = np.atleast_1d(np.asarray(times_us, dtype=np.int64))
     m_ev = check_float("min_evidence", min_evidence, minimum=0.0)
     hist = max(int(window_us), 500_000)
-    if f_mod is None:  # causal: estimated once from the history before the first bin
-        first = left.window(int(times[0]) - hist, int(times[0]))
-        f_mod = estimate_modulation(first)[0] if len(first) >= 2 else None
+    if f_mod is None:
+        f_mod = _first_frequency(left, times, hist)
     pats_l, pats_r = [], []
     for t in times:
         past_l = left.window(int(t) - hist, int(t))

@@ -36,7 +36,10 @@ def test_cost_volume_matches_reference(rng):
                                   ref.cost_volume_reference(cl, cr, 12, 62))
 
 
-@pytest.mark.parametrize("paths", [4, 8])
+_EIGHT_PATHS_SLOW = pytest.param(8, marks=pytest.mark.slow)  # 8-path kernels: ~1 min of cold Numba compile
+
+
+@pytest.mark.parametrize("paths", [4, _EIGHT_PATHS_SLOW])
 @pytest.mark.parametrize("p2_gradient", [0.0, 8.0])
 def test_aggregation_matches_reference(rng, paths, p2_gradient):
     s = CensusSettings(max_disp=9, window="5x5", paths=paths, P1=3, P2=40, p2_gradient=p2_gradient)
@@ -51,6 +54,7 @@ def test_aggregation_matches_reference(rng, paths, p2_gradient):
     np.testing.assert_array_equal(agg.astype(np.int64), expected)
 
 
+@pytest.mark.slow  # select_kernel serves the 8-path mode; the 4-path selection is checked by the pipeline test
 @pytest.mark.parametrize("lr", [-1, 0, 1])
 def test_selection_matches_reference(rng, lr):
     agg = rng.integers(0, 60, (5, 21, 10)).astype(np.uint16)
@@ -69,7 +73,7 @@ def test_selection_matches_reference(rng, lr):
     assert np.isfinite(disp).any() and np.isnan(disp).any()
 
 
-@pytest.mark.parametrize("paths", [4, 8])
+@pytest.mark.parametrize("paths", [4, _EIGHT_PATHS_SLOW])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_full_matcher_matches_reference_pipeline(rng, paths, threads):
     import numba
