@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ._errors import SimulationError
-from ._settings import SimulationSettings
+from ._settings import RigSettings, SimulationSettings
 from ._simulate import Simulator, ideal_calibration, simulation_meta
 
 #: Default chunk written per call of the simulator (a multiple of the 5 ms block).
@@ -90,6 +90,7 @@ class DatasetPlan:
     duration_s: float = 2.0
     seed: int = 0
     real_pair_in_test: bool = True
+    rig: RigSettings = dataclasses.field(default_factory=RigSettings)
 
     def __post_init__(self):
         for name in ("n_train", "n_val", "n_test"):
@@ -116,13 +117,13 @@ class DatasetPlan:
                 proj = bool(rng.random() < 0.75)
                 seq_seed = int(rng.integers(0, 2**31))
                 settings = SimulationSettings.from_preset(preset, duration_s=self.duration_s, projector=proj,
-                                                          light=light, motion=motion, seed=seq_seed)
+                                                          light=light, motion=motion, seed=seq_seed, rig=self.rig)
                 jobs.append((split, sequence_name(settings), {"settings": settings}))
                 n += 1
         if self.real_pair_in_test:
             jobs.append(("test", "middlebury_motorcycle_active", {"real_pair": True,
                                                                   "duration_s": min(self.duration_s, 1.0),
-                                                                  "seed": self.seed}))
+                                                                  "seed": self.seed, "width": self.rig.width}))
         return jobs
 
 
@@ -134,7 +135,7 @@ def _run_job(seq_dir: str, job: dict, split: str, threads: int) -> dict:
     if job.get("real_pair"):
         from ._stereo_pair import motorcycle_settings, stereo_pair_source
 
-        settings = motorcycle_settings(duration_s=job["duration_s"], seed=job["seed"])
+        settings = motorcycle_settings(duration_s=job["duration_s"], seed=job["seed"], width=job["width"])
         source = stereo_pair_source(settings)
     else:
         settings = job["settings"]

@@ -60,9 +60,10 @@ def disparity_from_depths(depth_left_m: np.ndarray, depth_right_m: np.ndarray, *
     with np.errstate(invalid="ignore", divide="ignore"):
         d = focal_px * baseline_m / zl
     xr = np.arange(w)[None, :] - d
-    ok = np.isfinite(d) & (xr >= -0.5) & (xr <= w - 0.5)
-    x0 = np.clip(np.floor(xr), 0, w - 1).astype(np.int64, copy=False)
-    x0 = np.where(ok, x0, 0)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(d) & (xr >= -0.5) & (xr <= w - 0.5)
+    xr = np.where(ok, xr, 0.0)
+    x0 = np.clip(np.floor(xr), 0, w - 1).astype(np.int64)
     x1 = np.clip(x0 + 1, 0, w - 1)
     rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
     z0 = zr[rows, x0]

@@ -23,12 +23,22 @@ from ._settings import RigSettings, SimulationSettings
 
 
 def motorcycle_settings(*, duration_s: float = 1.0, seed: int = 0, width: int = 346, light: str = "normal",
-                        projector=True, motion: str = "static", **overrides) -> SimulationSettings:
-    """Settings for :func:`stereo_pair_source` on the Middlebury motorcycle pair (500 × 741 scaled to ``width``)."""
+                        projector=True, motion: str = "static", median_depth_m: float = 1.2,
+                        **overrides) -> SimulationSettings:
+    """Settings for :func:`stereo_pair_source` on the Middlebury motorcycle pair (500 × 741 scaled to ``width``).
+
+    The focal length keeps the DAVIS346 field of view; the baseline is chosen so that the
+    pair's median disparity corresponds to ``median_depth_m`` (the projector's working range).
+    """
+    import skimage.data
+
     height = int(round(500 * width / 741))
+    disp = skimage.data.stereo_motorcycle()[2]
+    median_d = float(np.median(disp[np.isfinite(disp)])) * width / 741
+    focal = 340.608 * width / 346
+    rig = RigSettings(width=width, height=height, focal_px=focal, baseline_m=median_d * median_depth_m / focal)
     return SimulationSettings.from_preset("static", duration_s=duration_s, seed=seed, light=light,
-                                          projector=projector, motion=motion,
-                                          rig=RigSettings(width=width, height=height), **overrides)
+                                          projector=projector, motion=motion, rig=rig, **overrides)
 
 
 class StereoPairSource:
@@ -95,7 +105,9 @@ class StereoPairSource:
         nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True) + 1e-12
         q = pts - np.asarray(pj.offset_m)
         r2 = (q ** 2).sum(-1)
-        cos = np.abs((nrm * q).sum(-1)) / np.sqrt(r2)
+        with np.errstate(invalid="ignore"):
+            cos = np.abs((nrm * q).sum(-1)) / np.sqrt(r2)
+        cos = np.where(np.isfinite(cos), cos, 1.0)  # next to unknown depth: take the surface as facing
         # projector shadows from a projector depth map of the point cloud (min z per texel)
         sw, sh, sfx, sfy, scx, scy = shadow_map_intrinsics(pj, rig.focal_px)
         ok = np.isfinite(Z) & (q[..., 2] > 1e-6)
@@ -125,11 +137,18 @@ class StereoPairSource:
         idx_r = (yy[fin] * w + xr[fin]).astype(np.int64)
         best = np.full(h * w, -np.inf)
         np.maximum.at(best, idx_r, self._disp_left[fin])
-        wins = np.zeros((h, w), dtype=bool)
-        wins[fin] = self._disp_left[fin] >= best[idx_r] - 1e-9
+        near = np.zeros((h, w), dtype=bool)
+        near[fin] = self._disp_left[fin] >= best[idx_r] - 1e-9
+        # one left pixel owns each right pixel (the last of equally near ones), and only it keeps its label
+        src = fin & near
+        dst = (yy[src] * w + xr[src]).astype(np.int64)
+        owner = np.full(h * w, -1, dtype=np.int64)
+        owner[dst] = np.flatnonzero(src.ravel())
+        wins = np.zeros(h * w, dtype=bool)
+        wins[owner[owner >= 0]] = True
+        wins = wins.reshape(h, w)
         irr_right = np.zeros(h * w)
-        src = fin & wins
-        irr_right[(yy[src] * w + xr[src]).astype(np.int64)] = irr_left[src]
+        irr_right[dst] = irr_left[src]
         self._gt = np.where(wins, self._disp_left, np.nan).astype(np.float32)
         self._depth = np.where(np.isfinite(self._gt), Z, np.nan).astype(np.float32)
         self._ambient = (ambient_level * self._albedo).astype(np.float32)

@@ -1,0 +1,101 @@
+"""Writing sequences (atomic, DSEC-like), the split dataset (resumable), the CLI and the real stereo pair."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hybridstereo.cli import main
+from hybridstereo.io.dataset import open_sequence
+from hybridstereo.sim import (DatasetPlan, RigSettings, SimulationSettings, Simulator, motorcycle_settings,
+                              simulate_dataset, simulate_sequence, stereo_pair_source, write_sequence)
+
+
+def test_written_sequence_reads_back_equal_to_the_in_memory_run(tmp_path, small_rig):
+    s = SimulationSettings.from_preset("indoor", duration_s=0.1, seed=1, rig=small_rig)
+    stats = write_sequence(s, tmp_path / "seq", chunk_us=25_000)
+    mem = simulate_sequence(s)
+    seq = open_sequence(tmp_path / "seq")
+    assert seq.events("left").equals(mem.left) and seq.events("right").equals(mem.right)
+    np.testing.assert_array_equal(seq.label_times_us, mem.label_times_us)
+    d = seq.disparity(0)
+    ok = np.isfinite(mem.disparity[0])
+    np.testing.assert_array_equal(np.isfinite(d), ok)
+    np.testing.assert_allclose(d[ok], mem.disparity[0][ok], atol=1 / 512)
+    meta = json.loads((tmp_path / "seq" / "meta.json").read_text())
+    assert meta["preset"] == "indoor" and meta["seed"] == 1 and meta["projector"] == "on"
+    assert meta["light"] == "normal" and meta["projector_frequency_hz"] == 60.0
+    assert stats["left_events"] == len(mem.left)
+    assert (tmp_path / "seq" / "calibration" / "cam_to_cam.yaml").is_file()
+
+
+def test_an_interrupted_write_leaves_nothing(tmp_path, small_rig, monkeypatch):
+    s = SimulationSettings.from_preset("static", duration_s=0.1, rig=small_rig)
+    calls = {"n": 0}
+    original = Simulator.run
+
+    def failing(self, until_us):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return original(self, until_us)
+
+    monkeypatch.setattr(Simulator, "run", failing)
+    with pytest.raises(KeyboardInterrupt):
+        write_sequence(s, tmp_path / "seq", chunk_us=25_000)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_dataset_splits_are_fixed_by_seed_and_resume(tmp_path):
+    rig = RigSettings(width=48, height=36, focal_px=340.608 * 48 / 346)
+    plan = DatasetPlan(n_train=2, n_val=1, n_test=0, duration_s=0.05, seed=3, real_pair_in_test=False, rig=rig)
+    assert [j[:2] for j in plan.jobs()] == [j[:2] for j in DatasetPlan(**{**plan.__dict__}).jobs()]
+    first = simulate_dataset(tmp_path, plan, workers=1, progress=False)
+    assert len(first) == 3
+    assert sorted(p.parent.name for p in tmp_path.glob("*/*") if p.is_dir()) == ["train", "train", "val"]
+    for seq_dir in first:
+        seq = open_sequence(seq_dir)
+        assert len(seq) == 1 and seq.meta["split"] in ("train", "val")
+    assert simulate_dataset(tmp_path, plan, workers=1, progress=False) == []  # resumed: nothing left to do
+    manifest = json.loads((tmp_path / "dataset.json").read_text())
+    assert len(manifest["splits"]["train"]) == 2
+
+
+def test_cli_simulate_writes_one_sequence_folder(tmp_path, capsys):
+    rc = main(["simulate", "--preset", "static", "--duration", "0.05", "--out", str(tmp_path), "--seed", "4",
+               "--projector", "off", "--light", "low"])
+    assert rc == 0
+    (seq_dir,) = list(tmp_path.iterdir())
+    assert seq_dir.name == "static_static_low_proj-off_s4"
+    seq = open_sequence(seq_dir)
+    assert seq.sensor_size == (346, 260) and len(seq) == 1
+    assert seq.meta["projector"] == "off" and seq.meta["light"] == "low"
+    assert "Mev/s" in capsys.readouterr().out
+
+
+def test_real_stereo_pair_pattern_lands_consistently_in_both_views():
+    s = motorcycle_settings(duration_s=0.05, width=160, seed=0)
+    src = stereo_pair_source(s)
+    smp = src.sample(0.0)
+    _, gt = src.ground_truth(0.0)
+    yy, xx = np.nonzero(np.isfinite(gt))
+    xr = np.rint(xx - gt[yy, xx]).astype(int)
+    ok = (xr >= 0) & (xr < s.rig.width)
+    # the projector irradiance on the surface is the same seen from either camera (albedo aside)
+    left_p = smp.projector[0][yy[ok], xx[ok]] / src._albedo[0][yy[ok], xx[ok]]
+    right_p = smp.projector[1][yy[ok], xr[ok]] / src._albedo[1][yy[ok], xr[ok]]
+    assert np.mean(np.isclose(left_p, right_p, rtol=1e-5, atol=1e-9)) > 0.95
+    r = simulate_sequence(s, source=src)
+    assert r.meta["preset"] == "middlebury_motorcycle"
+    left = np.zeros(r.left.shape)
+    right = np.zeros(r.right.shape)
+    np.add.at(left, (r.left.y, r.left.x), 1)
+    np.add.at(right, (r.right.y, r.right.x), 1)
+
+    def corr(shift):
+        xs = np.rint(xx - gt[yy, xx] + shift).astype(int)
+        k = (xs >= 0) & (xs < s.rig.width)
+        return np.corrcoef(left[yy[k], xx[k]], right[yy[k], xs[k]])[0, 1]
+
+    assert corr(0) > 0.5 and corr(0) > max(corr(-3), corr(3)) + 0.2
+    assert 1.0 < np.nanmin(r.disparity) and np.nanmax(r.disparity) < 60 * 160 / 741 + 1
