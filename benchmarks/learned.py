@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, CostVolume, StreamingActiveEventNetPlus,
-                                  export_onnx)
+                                  export_onnx, to_channels_last)
 
 
 def median_ms(fn, *, repeats: int, warmup: int = 1) -> float:
@@ -70,7 +70,7 @@ def bench_network(height, width, max_disp, repeats, threads, onnx):
     loop.load_state_dict(net.state_dict())
     net_cl = ActiveEventNet(max_disp=max_disp).eval()
     net_cl.load_state_dict(net.state_dict())
-    net_cl = net_cl.to(memory_format=torch.channels_last)
+    net_cl = to_channels_last(net_cl)
     cl = [t.contiguous(memory_format=torch.channels_last) for t in (left, right)]
     rows = [("eager loop fp32 (reference)", median_ms(lambda: loop(left, right), repeats=repeats)),
             ("eager batched fp32", median_ms(lambda: net(left, right), repeats=repeats)),

@@ -10,7 +10,7 @@ from ._cost_volume import COST_VOLUMES, CostVolume
 from ._export import export_onnx
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._models import ActiveEventNet, ActiveEventNetPlus
-from ._predict import pad_for_network, predict
+from ._predict import pad_for_network, predict, to_channels_last
 from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
 from ._streaming import StreamingActiveEventNetPlus
 from ._weights import load_weights, save_weights, shipped_weights_path
@@ -18,5 +18,5 @@ from ._weights import load_weights, save_weights, shipped_weights_path
 __all__ = [
     "COST_VOLUMES", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusSettings", "ActiveEventNetSettings",
     "CostVolume", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
-    "export_onnx", "load_weights", "pad_for_network", "predict", "save_weights", "shipped_weights_path",
+    "export_onnx", "load_weights", "pad_for_network", "predict", "save_weights", "shipped_weights_path", "to_channels_last",
 ]

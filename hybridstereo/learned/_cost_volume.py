@@ -22,8 +22,8 @@ Two implementations compute the same thing. ``reference_loop=True`` is the refer
 over ``d`` on the cropped tensors ``L[..., d:]``, ``R[..., :w−d]`` with real ``Conv3d`` layers. The
 batched form folds the disparities into the batch axis (right features shifted and zero-filled,
 columns left of ``d`` masked after every spatial layer, so the zero padding of the crops is
-reproduced) and runs the 1-channel Conv3d stack as 2-D convolutions (the depth axis, strided by its
-kernel, becomes groups of input channels). In eval mode both give the same output up to float
+reproduced) and runs the 1-channel Conv3d stack as grouped 2-D convolutions (the depth axis,
+strided by its kernel, becomes channel groups; eval-mode BatchNorm folded into the weights). In eval mode both give the same output up to float
 rounding. In training mode the batched BatchNorm statistics pool over all disparities (and the
 masked columns) while the loop normalises each disparity on its own: both train, they are not
 bit-identical there.
@@ -98,8 +98,7 @@ class CostVolume(nn.Module):
             return interleave(left, right)
         pair = torch.cat((left, right), dim=1)
         if self.kind == "dynamic":
-            pooled = pair.sum(dim=(2, 3), keepdim=True) / count
-            g = torch.sigmoid(self.gate(pooled))
+            g = torch.sigmoid(self.gate(pair.sum(dim=(2, 3), keepdim=True) / count))
         else:
             g = torch.sigmoid(self.gate(pair))
         return interleave(left * g, right * (1 - g))
@@ -119,20 +118,82 @@ class CostVolume(nn.Module):
         return cost
 
     # ------------------------------------------------------------------ batched form
-    def _stack_2d(self, x, mask, b, n_d):
-        """The Conv3d stack as 2-D convolutions on ``[N, 64, h, w]`` (N = b·n_d), masked per disparity."""
-        h, w = x.shape[-2:]
+    def _stack_2d(self, x, mask):
+        """The Conv3d stack as grouped 2-D convolutions on ``[N, 64, h, w]``; ``mask`` ``[N, 1, 1, w]``.
+
+        Depth position j of a layer with depth kernel k reads input positions ``k·j … k·j + k − 1``;
+        with the depth positions laid out as channel groups, that is a 2-D convolution with one group
+        per output position and the Conv3d weight (shared by the groups). No reshapes between layers,
+        so a channels-last input stays channels-last. In eval mode BatchNorm is folded into the weights.
+        """
+        n, _, h, w = x.shape
         convs = [m for m in self.conv3d if isinstance(m, nn.Conv3d)]
         bns = [m for m in self.conv3d if isinstance(m, nn.BatchNorm3d)]
-        in_ch = 1
+        depth, in_ch = 2 * FEATURE_CHANNELS, 1
         for conv, bn, (out_ch, k) in zip(convs, bns, _STACK):
-            # Conv3d weight [out, in, k, 3, 3] -> 2-D weight over (k, in) channel groups
+            depth //= k
             weight = conv.weight.permute(0, 2, 1, 3, 4).reshape(out_ch, k * in_ch, 3, 3)
-            x = F.conv2d(x.reshape(-1, k * in_ch, h, w), weight, conv.bias, padding=1)
-            x = F.relu(_batch_norm(x, bn))
-            x = (x.reshape(b, n_d, -1, h, w) * mask).reshape(-1, out_ch, h, w)
+            bias = conv.bias
+            fold = not (bn.training or not bn.track_running_stats)
+            if fold:
+                scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+                weight = weight * scale[:, None, None, None]
+                bias = (bias - bn.running_mean) * scale + bn.bias
+            x = F.conv2d(x, weight.repeat(depth, 1, 1, 1), bias.repeat(depth), padding=1, groups=depth)
+            if not fold:
+                x = _batch_norm(x.reshape(n * depth, out_ch, h, w), bn).reshape(n, depth * out_ch, h, w)
+            if torch.is_grad_enabled():
+                x = F.relu(x) * mask.to(x.dtype)
+            else:
+                x = x.relu_().mul_(mask.to(x.dtype))
             in_ch = out_ch
         return self.volume11(x)
+
+    def _pooled_gate(self, left, right, ds):
+        """Dynamic gate ``[b, n_d, c, 1, 1]`` from column prefix sums (no batched copy is pooled)."""
+        b, c, h, w = left.shape
+        zeros = left.new_zeros((b, c, 1), dtype=torch.float32)
+        pre_l = torch.cat((zeros, left.float().sum(2).cumsum(-1)), dim=-1)  # pre[k] = Σ_{x<k}
+        pre_r = torch.cat((zeros, right.float().sum(2).cumsum(-1)), dim=-1)
+        sum_l = pre_l[..., w:w + 1] - pre_l[..., ds]  # Σ_{x ≥ d} L
+        sum_r = pre_r[..., w - ds]  # Σ_{x < w − d} R
+        pooled = torch.cat((sum_l, sum_r), dim=1) / (h * (w - ds)).float()  # [b, 2c, n_d]
+        pooled = pooled.permute(0, 2, 1).reshape(-1, 2 * c, 1, 1).to(left.dtype)
+        return torch.sigmoid(self.gate(pooled)).reshape(b, -1, c, 1, 1)
+
+    def _pair_volume(self, left, right, padded, ds, mask, d0, d1):
+        """Interleaved, gated pairs ``[b·n_d, 64, h, w]`` (channels-last when ``left`` is)."""
+        b, c, h, w = left.shape
+        n_d = d1 - d0
+        views = [padded[..., d1 - 1 - d:d1 - 1 - d + w] for d in range(d0, d1)]
+        if self.kind == "attention":
+            lefts = (left.unsqueeze(1) * mask).reshape(b * n_d, c, h, w)
+            shifted = torch.stack(views, dim=1).reshape(b * n_d, c, h, w)
+            return self._gated(lefts, shifted, None)
+        g = self._pooled_gate(left, right, ds) if self.kind == "dynamic" else None
+        left_weight = mask if g is None else g.to(left.dtype) * mask  # [b?, n_d, c?, 1, w]
+        if torch.is_grad_enabled():
+            right_part = torch.stack(views, dim=1)
+            if g is not None:
+                right_part = right_part * (1 - g).to(left.dtype)
+            x = torch.stack((left.unsqueeze(1) * left_weight, right_part), dim=3)
+            return x.reshape(b * n_d, 2 * c, h, w)
+        # inference: write both halves straight into one buffer (no intermediate copies)
+        channels_last = left.is_contiguous(memory_format=torch.channels_last) and not left.is_contiguous()
+        if channels_last:
+            buf = left.new_empty((b, n_d, h, w, c, 2))
+            x = buf.permute(0, 1, 4, 5, 2, 3)
+        else:
+            x = left.new_empty((b, n_d, c, 2, h, w))
+        torch.mul(left.unsqueeze(1), left_weight, out=x[:, :, :, 0])
+        for k, view in enumerate(views):
+            if g is None:
+                x[:, k, :, 1].copy_(view)
+            else:
+                torch.mul(view, (1 - g[:, k]).to(left.dtype), out=x[:, k, :, 1])
+        if channels_last:
+            return buf.view(b * n_d, h, w, 2 * c).permute(0, 3, 1, 2)
+        return x.view(b * n_d, 2 * c, h, w)
 
     def _batched_chunk(self, left, right, d0, d1):
         b, c, h, w = left.shape
@@ -142,15 +203,13 @@ class CostVolume(nn.Module):
         mask = (cols[None, :] >= ds[:, None]).to(left.dtype).reshape(1, n_d, 1, 1, w)
         # right features shifted right by d (zero-filled): R_shift[:, d, ..., x] = R[..., x - d]
         padded = torch.cat((right.new_zeros((b, c, h, d1 - 1)), right), dim=-1)  # (F.pad exports a step -1 Slice)
-        shifted = torch.stack([padded[..., d1 - 1 - d:d1 - 1 - d + w] for d in range(d0, d1)], dim=1)
-        lefts = left.unsqueeze(1) * mask
-        lefts, shifted = lefts.reshape(b * n_d, c, h, w), shifted.reshape(b * n_d, c, h, w)
         if self.kind == "correlation":
-            return (lefts * shifted).mean(dim=1).reshape(b, n_d, h, w)
-        count = (h * (w - ds)).to(left.dtype).repeat(b).reshape(b * n_d, 1, 1, 1)
-        x = self._gated(lefts, shifted, count)
-        x = self._stack_2d(x, mask, b, n_d)
-        return x.reshape(b, n_d, h, w) * mask.reshape(1, n_d, 1, w)
+            shifted = torch.stack([padded[..., d1 - 1 - d:d1 - 1 - d + w] for d in range(d0, d1)], dim=1)
+            return (left.unsqueeze(1) * mask * shifted).mean(dim=2)
+        x = self._pair_volume(left, right, padded, ds, mask, d0, d1)
+        mask = mask.reshape(1, n_d, 1, 1, w).expand(b, n_d, 1, 1, w).reshape(b * n_d, 1, 1, w)
+        out = self._stack_2d(x, mask)
+        return out.reshape(b, n_d, h, w) * mask.reshape(b, n_d, 1, w).to(out.dtype)
 
     def _batched(self, left, right):
         step = self.disparity_chunk or self.num_disp

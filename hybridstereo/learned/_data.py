@@ -82,14 +82,14 @@ def precompute_split(dataset_root, split: str, cache_dir, *, window_us: int, num
 
 
 def _precompute_split(dataset_root, split, cache_dir, *, window_us, num_bins, representation):
-    from ..io.dataset import open_sequence
-
     src = Path(dataset_root) / split
     out = Path(cache_dir) / split
     settings = {"window_us": int(window_us), "num_bins": int(num_bins), "representation": representation}
     index_path = out / "index.json"
     if index_path.is_file() and json.loads(index_path.read_text())["settings"] == settings:
-        return out
+        return out  # a complete cache needs neither the dataset nor its readers (h5py, OpenCV)
+    from ..io.dataset import open_sequence
+
     sequences = sorted(p for p in src.iterdir() if p.is_dir() and not p.name.startswith(".")) if src.is_dir() else []
     if not sequences:
         raise FileNotFoundError(f"{src}: no sequence folders (write a dataset with `hybridstereo simulate-dataset`)")

@@ -18,6 +18,14 @@ from ._weights import MODELS, load_weights, shipped_weights_path
 PRECISIONS = ("fp32", "bf16")
 
 
+def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
+    """Store the 4-D convolution weights of ``model`` channels-last, in place (Conv3d weights stay as they are)."""
+    for p in model.parameters():
+        if p.ndim == 4:
+            p.data = p.data.contiguous(memory_format=torch.channels_last)
+    return model
+
+
 def _resolve_model(model, weights, max_disp):
     if isinstance(model, (ActiveEventNet, ActiveEventNetPlus)):
         net = load_weights(weights, model) if weights is not None else model
@@ -142,6 +150,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     from ..events import EventStream
 
     net = _resolve_model(model, weights, max_disp)
+    if precision == "bf16" and net is not model:  # a network we loaded: free to change its layout
+        to_channels_last(net)
     if return_confidence and not isinstance(net, ActiveEventNet):
         raise ModelSettingsError("return_confidence is offered for ActiveEventNet only")
     if isinstance(left, EventStream):

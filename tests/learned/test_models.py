@@ -41,8 +41,13 @@ def test_batched_cost_volume_equals_reference_loop(kind):
     left, right = small_pair(batch=2, channels=32, height=16, width=32)
     with torch.no_grad():
         a, b = batched(left, right), loop(left, right)
+        cl = [t.contiguous(memory_format=torch.channels_last) for t in (left, right)]
+        channels_last = batched(*cl)
+    with_grad = batched(left, right)  # autograd-friendly construction (no out= buffers)
     assert a.shape == (2, 12, 16, 32)
     assert torch.allclose(a, b, atol=1e-5, rtol=0)
+    assert torch.allclose(channels_last, b, atol=1e-5, rtol=0)
+    assert torch.allclose(with_grad, b, atol=1e-5, rtol=0)
     assert torch.count_nonzero(a[:, 5, :, :5]) == 0  # no match exists left of column d
     assert a.abs().max() > 0.01
 
