@@ -3,6 +3,19 @@
 Public functions take single-channel bins ``[H, W]`` / ``[N, H, W]`` (or event streams
 with ``times_us``/``window_us``) and return float32 disparity in px with NaN where
 there is no answer; ``return_confidence=True`` adds a confidence map in [0, 1].
+
+* :func:`sgm` — OpenCV StereoSGBM (modes SGBM, 3WAY, HH, HH4), converted at the adapter
+  (:func:`from_opencv_disparity`).
+* :func:`census_sgm`, :class:`CensusMatcher` — census transform (5x5, 7x7, 9x7) + Hamming
+  costs + 4/8-path SGM + WTA, uniqueness, left-right check, sub-pixel, speckle removal,
+  in Numba with reusable buffers (``_kernels.py``; NumPy references in ``_reference.py``).
+* :func:`reconstruct`, :class:`IntensityReconstructor` — complementary-filter intensity
+  from events (and APS frames); :func:`sgm_on_reconstruction` is the paper's "SGM" baseline.
+* :func:`estimate_modulation`, :func:`clock_offset_us`, :func:`pattern_image`,
+  :func:`pattern_evidence`, :func:`pattern_sgm` — projector-aware matching.
+
+Tests: ``.venv/bin/pytest tests/classical -q`` (the 8-path reference checks are
+``-m slow``). Speed/accuracy: ``.venv/bin/python benchmarks/classical.py``.
 """
 
 from ._census import CensusMatcher, CensusSettings, census_sgm, census_transform, hamming_cost_volume
