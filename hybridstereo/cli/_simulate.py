@@ -15,7 +15,8 @@ def register(subparsers):
     from ..sim import PRESETS
 
     parser = subparsers.add_parser(
-        "simulate", help="simulate one stereo event sequence (scene + IR projector + DAVIS346 pair) into DIR/<sequence>/")
+        "simulate",
+        help="simulate one stereo event sequence (scene + IR projector + DAVIS346 pair) into DIR/<sequence>/")
     parser.add_argument("--preset", required=True, choices=PRESETS, help="named scene")
     parser.add_argument("--duration", type=float, default=1.0, metavar="SECONDS", help="length (default 1 s)")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder that receives the sequence folder")

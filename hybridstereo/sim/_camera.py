@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-from ._kernels import PARALLEL_MIN_PIXELS, _crossing, event_block_kernel, event_block_kernel_serial, readout_kernel
+from ._kernels import (PARALLEL_MIN_PIXELS, _crossing, event_block_kernel, event_block_kernel_serial,
+                       readout_kernel)
 from ._settings import EventCameraSettings
 
 _PURPOSE_THRESHOLDS, _PURPOSE_INIT, _PURPOSE_SHOT, _PURPOSE_APS = 1, 2, 3, 4

@@ -317,13 +317,16 @@ def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z,
 
 
 @nb.njit(cache=True, error_model="numpy")
-def cast_rays_kernel_serial(R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id):
+def cast_rays_kernel_serial(R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo,
+                            out_id):
     """Single-threaded twin of :func:`cast_rays_kernel` (no thread start-up: for small inputs)."""
     for yy in range(out_z.shape[0]):
         _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id)
 
+
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def _shade_row(yy, X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy, shadow, sfx, sfy, scx, scy, power, out_A, out_P):
+def _shade_row(yy, X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy, shadow, sfx,
+               sfy, scx, scy, power, out_A, out_P):
     h, w = oid.shape
     sh, sw = shadow.shape
     for xx in range(w):
@@ -375,7 +378,8 @@ def shade_kernel(X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, patte
     ``shadow``: projector-frame depth map). Pixels with no hit get background albedo and P = 0.
     """
     for yy in nb.prange(oid.shape[0]):
-        _shade_row(yy, X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy, shadow, sfx, sfy, scx, scy, power, out_A, out_P)
+        _shade_row(yy, X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy, shadow,
+                   sfx, sfy, scx, scy, power, out_A, out_P)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -383,7 +387,9 @@ def shade_kernel_serial(X, n, albedo, oid, ambient, background_albedo, R_pw, c_p
                  shadow, sfx, sfy, scx, scy, power, out_A, out_P):
     """Single-threaded twin of :func:`shade_kernel` (no thread start-up: for small inputs)."""
     for yy in range(oid.shape[0]):
-        _shade_row(yy, X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy, shadow, sfx, sfy, scx, scy, power, out_A, out_P)
+        _shade_row(yy, X, n, albedo, oid, ambient, background_albedo, R_pw, c_p, pattern, pfx, pfy, pcx, pcy, shadow,
+                   sfx, sfy, scx, scy, power, out_A, out_P)
+
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _lf(s, la, b, tau, k):
@@ -433,7 +439,8 @@ def _crossing(level, dt, la, b, tau, k, lf0, lf_end, drift):
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def _event_range(r, A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off, log_eps, use_pr, bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap, out_t, out_i, out_p, counts):
+def _event_range(r, A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off, log_eps, use_pr, bw_hz,
+                 bw_half, refractory_s, leak_hz, n_ranges, cap, out_t, out_i, out_p, counts):
     n_pix = lf.shape[0]
     n_steps = ta.shape[0]
     per = (n_pix + n_ranges - 1) // n_ranges
@@ -535,7 +542,8 @@ def event_block_kernel(A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, las
         Events written per range; a range that overflows stops and reports ``cap + 1``.
     """
     for r in nb.prange(n_ranges):
-        _event_range(r, A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off, log_eps, use_pr, bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap, out_t, out_i, out_p, counts)
+        _event_range(r, A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off, log_eps, use_pr,
+                     bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap, out_t, out_i, out_p, counts)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -544,7 +552,9 @@ def event_block_kernel_serial(A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, r
                        out_t, out_i, out_p, counts):
     """Single-threaded twin of :func:`event_block_kernel` (no thread start-up: for small inputs)."""
     for r in range(n_ranges):
-        _event_range(r, A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off, log_eps, use_pr, bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap, out_t, out_i, out_p, counts)
+        _event_range(r, A, P, g_idx, fa, fb, ma, mb, aa, ab, ta, tb, lf, ref, last_t, c_on, c_off, log_eps, use_pr,
+                     bw_hz, bw_half, refractory_s, leak_hz, n_ranges, cap, out_t, out_i, out_p, counts)
+
 
 @nb.njit(cache=True, error_model="numpy")
 def readout_kernel(t_in, period_s, max_delay_s, last_out, out_t, keep):

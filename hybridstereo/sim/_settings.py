@@ -199,7 +199,8 @@ class EventCameraSettings:
         for name in ("refractory_us", "leak_hz", "shot_noise_hz"):
             _positive(f"EventCameraSettings.{name}", getattr(self, name), allow_zero=True)
         if not self.shot_noise_dark_gain >= 1:
-            raise SimulationError(f"EventCameraSettings.shot_noise_dark_gain must be ≥ 1, got {self.shot_noise_dark_gain}")
+            raise SimulationError("EventCameraSettings.shot_noise_dark_gain must be ≥ 1, "
+                                  f"got {self.shot_noise_dark_gain}")
         for name in ("bandwidth_hz", "bandwidth_half_irradiance", "log_eps", "readout_rate_hz", "max_delay_us"):
             _positive(f"EventCameraSettings.{name}", getattr(self, name))
 
@@ -222,12 +223,15 @@ class SamplingSettings:
 
     def __post_init__(self):
         if not isinstance(self.block_us, int) or not 10 <= self.block_us <= 1_000_000:
-            raise SimulationError(f"SamplingSettings.block_us must be an integer in [10, 1e6] µs, got {self.block_us!r}")
+            raise SimulationError("SamplingSettings.block_us must be an integer in [10, 1e6] µs, "
+                                  f"got {self.block_us!r}")
         _positive("SamplingSettings.max_log_step", self.max_log_step)
         if not isinstance(self.max_depth, int) or not 0 <= self.max_depth <= 12:
-            raise SimulationError(f"SamplingSettings.max_depth must be an integer in [0, 12], got {self.max_depth!r}")
+            raise SimulationError("SamplingSettings.max_depth must be an integer in [0, 12], "
+                                  f"got {self.max_depth!r}")
         if not 0 <= self.outlier_fraction < 0.5:
-            raise SimulationError(f"SamplingSettings.outlier_fraction must be in [0, 0.5), got {self.outlier_fraction!r}")
+            raise SimulationError("SamplingSettings.outlier_fraction must be in [0, 0.5), "
+                                  f"got {self.outlier_fraction!r}")
 
 
 @dataclass(frozen=True)
