@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import gc
 import os
+import struct
 from pathlib import Path
+from xml.etree import ElementTree
 from typing import Mapping
 
 import numpy as np
@@ -65,8 +67,63 @@ def _attr(node, key):
     return None if a is None else a.value
 
 
-def inspect_aedat4(path) -> list[_StreamInfo]:
+def _check_io_header(path, data: bytes, size: int) -> None:
+    """Walk the IOHeader flatbuffer (bounds, data-table position, UTF-8 XML description).
+
+    faery aborts the whole process on a description that is not UTF-8, so this runs first.
+    """
+    def fail(what):
+        raise RecordingError(f"{where(path)}corrupted AEDAT4 header: {what}")
+
+    preamble = AEDAT4_MAGIC + b"\r\n"
+    start = len(preamble) + 4
+    if len(data) < start + 8 or not data.startswith(preamble):
+        fail("file too short or no line break after the version")
+    (hsize,) = struct.unpack_from("<I", data, len(preamble))
+    end = start + hsize
+    if hsize < 8 or end > min(size, len(data)):
+        fail(f"header size {hsize} does not fit the {size}-byte file")
+
+    def u32(pos):
+        if not start <= pos <= end - 4:
+            fail(f"offset {pos} outside the header")
+        return struct.unpack_from("<I", data, pos)[0]
+
+    table = start + u32(start)
+    u32(table)  # bounds check of the root table
+    vtable = table - struct.unpack_from("<i", data, table)[0]
+    if not start <= vtable <= end - 4:
+        fail("bad vtable")
+    vsize = struct.unpack_from("<H", data, vtable)[0]
+    if vsize < 10 or vtable + vsize > end:
+        fail("vtable too small (no description field)")
+    off_table, off_info = struct.unpack_from("<HH", data, vtable + 6)
+    if off_table:
+        if table + off_table + 8 > end:
+            fail("data-table position outside the header")
+        pos = struct.unpack_from("<q", data, table + off_table)[0]
+        if pos != -1 and not 0 < pos <= size:
+            fail(f"data table at byte {pos} is outside the {size}-byte file (truncated?)")
+    if not off_info:
+        fail("no stream description")
+    s_pos = table + off_info + u32(table + off_info)
+    n = u32(s_pos)
+    if s_pos + 4 + n > end:
+        fail("description string runs past the header")
+    try:
+        text = data[s_pos + 4:s_pos + 4 + n].decode("utf-8")
+        ElementTree.fromstring(text)
+    except (UnicodeDecodeError, ElementTree.ParseError) as exc:
+        fail(f"stream description is not valid UTF-8 XML ({exc})")
+
+
+def inspect_aedat4(path, *, check_packets: bool = True) -> list[_StreamInfo]:
     """Check an AEDAT4 file's header, stream description and packet table (no dv C++ involved).
+
+    With ``check_packets`` every packet is also decoded once by faery (LZ4/zstd
+    checksums, flatbuffer bounds) and discarded: dv-processing can loop forever on a
+    corrupted LZ4 block, so nothing reaches it unchecked. This costs one sequential
+    decode of the file (faery: tens of Mev/s); pass ``False`` only for trusted files.
 
     Returns one entry per stream with its type, name, camera (``source``), size,
     ``tsOffset`` and time span from the file's data table.
@@ -77,8 +134,10 @@ def inspect_aedat4(path) -> list[_StreamInfo]:
     size = p.stat().st_size
     with open(p, "rb") as fh:
         head = fh.read(len(AEDAT4_MAGIC))
-    if head != AEDAT4_MAGIC:
-        raise RecordingError(f"{where(path)}not an AEDAT4 file (header {head!r}, expected {AEDAT4_MAGIC!r})")
+        if head != AEDAT4_MAGIC:
+            raise RecordingError(f"{where(path)}not an AEDAT4 file (header {head!r}, expected {AEDAT4_MAGIC!r})")
+        fh.seek(0)
+        _check_io_header(path, fh.read(1 << 20), size)
     import faery
 
     try:
@@ -86,10 +145,14 @@ def inspect_aedat4(path) -> list[_StreamInfo]:
             description = dec.description()
             tracks = {t.id: t for t in dec.tracks()}
             table = dec.file_data_definitions()
+            if check_packets:
+                for _ in dec:
+                    pass
     except (KeyboardInterrupt, SystemExit, GeneratorExit):
         raise
     except BaseException as exc:  # faery's Rust decoder: RuntimeError & co, and pyo3 PanicException (a BaseException)
-        raise RecordingError(f"{where(path)}corrupted or truncated AEDAT4 header/description: {exc}") from None
+        raise RecordingError(f"{where(path)}corrupted or truncated AEDAT4 file (header, description or a packet): "
+                             f"{exc}") from None
     outinfo = [n for n in description if n.name == "outInfo"]
     if not outinfo:
         raise RecordingError(f"{where(path)}AEDAT4 description has no outInfo node (no streams)")
@@ -236,16 +299,17 @@ class Aedat4Source(CameraSource):
         self._rec = None
 
 
-def read_aedat4(path, *, sensor_size=None, t_offset_us: int | None = None) -> Recording:
+def read_aedat4(path, *, sensor_size=None, t_offset_us: int | None = None, check_packets: bool = True) -> Recording:
     """Open an AEDAT4 mono or stereo recording.
 
     Cameras are the ``source`` names of the event streams in file order (e.g.
     ``DAVIS346_LEFT``, ``DAVIS346_RIGHT``; ``"left"``/``"right"`` resolve from them).
     ``t_offset_us`` forces the time base (default: earliest ``tsOffset``, else the
-    earliest timestamp).
+    earliest timestamp). ``check_packets`` decodes every packet with faery first (see
+    :func:`inspect_aedat4`).
     """
     path = Path(path)
-    streams = inspect_aedat4(path)
+    streams = inspect_aedat4(path, check_packets=check_packets)
     cameras: dict[str, dict] = {}
     for s in streams:
         cam = s.source if s.source is not None else "camera"

@@ -32,9 +32,10 @@ def output_format(path, format: str | None = None) -> str:
 
 
 def _windows(rec, camera, window_us):
+    """``(window starts, end)`` covering the camera's events, or ``None`` without events."""
     rng = rec.time_range_us(camera)
     if rng is None:
-        return []
+        return None
     return list(range(rng[0], rng[1], window_us)), rng[1]
 
 
@@ -79,12 +80,12 @@ def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us:
                                  "(choose one with cameras=[...])")
         offset = rec.t_offset_us
         plans = {c: _windows(rec, c, int(window_us)) for c in cams}
-        total = sum(len(p[0]) for p in plans.values() if p)
+        total = sum(len(p[0]) for p in plans.values() if p is not None)
         done = [0]
 
         def windows(camera):
             plan = plans[camera]
-            if not plan:
+            if plan is None:
                 return
             starts, end = plan
             for a in starts:

@@ -112,22 +112,23 @@ def _times_us(records) -> np.ndarray:
     return records["sec"].astype(np.int64) * 1_000_000 + records["nsec"].astype(np.int64) // 1000
 
 
-def _payload_events(p: _Payload) -> np.ndarray:
+def _payload_events(p: _Payload, path, topic, msg) -> np.ndarray:
     parts = [p.records] if p.first is None else [p.first, p.records]
     n = sum(r.shape[0] for r in parts)
     out = np.empty(n, dtype=EVENT_DTYPE)
-    k = 0
+    k_ev = 0
     for r in parts:
         m = r.shape[0]
-        out["x"][k:k + m] = r["x"]
-        out["y"][k:k + m] = r["y"]
-        out["t"][k:k + m] = _times_us(r)
+        out["x"][k_ev:k_ev + m] = r["x"]
+        out["y"][k_ev:k_ev + m] = r["y"]
+        out["t"][k_ev:k_ev + m] = _times_us(r)
         pol = r["p"]
-        if (pol > 1).any():
+        if m and pol.max() > 1:
             i = int(np.flatnonzero(pol > 1)[0])
-            raise ValueError(f"polarity byte {pol[i]} at event {k + i} (bool must be 0 or 1)")
-        out["p"][k:k + m] = pol
-        k += m
+            raise RecordingError(f"{where(path)}topic {topic}, message {msg}: polarity byte {pol[i]} at event "
+                                 f"{k_ev + i} (bool must be 0 or 1)")
+        out["p"][k_ev:k_ev + m] = pol
+        k_ev += m
     return out
 
 
@@ -235,7 +236,7 @@ class BagSource(CameraSource):
         parts = []
         for _, _, data in self._messages([self._conn], start=lo, stop=hi + 1):
             if k in want:
-                parts.append(_payload_events(self._payload(data, k)))
+                parts.append(_payload_events(self._payload(data, k), self.path, self.name, k))
             k += 1
             if k > which[-1]:
                 break

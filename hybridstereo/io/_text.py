@@ -15,7 +15,9 @@ optional ``width``/``height`` (or ``<camera>/width`` …) and ``t_offset_us``.
 from __future__ import annotations
 
 import re
+import tokenize
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Mapping
 
@@ -262,7 +264,8 @@ def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, col
             if isinstance(loaded, np.lib.npyio.NpzFile):
                 with loaded as z:
                     loaded = {k: z[k] for k in z.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+    except (ValueError, OSError, EOFError, KeyError, SyntaxError, NotImplementedError, RuntimeError, zipfile.BadZipFile,
+            zlib.error, tokenize.TokenError) as exc:  # numpy parses headers in Python; zip/zlib report damage
         raise RecordingError(f"{where(path)}not a readable .npy/.npz file (truncated or corrupted?): {exc}") from None
     if isinstance(loaded, np.ndarray):
         events, unit = _camera_events(_fields_of(loaded, path, columns), path, camera, t_unit)

@@ -149,7 +149,7 @@ def test_damaged_files(tmp_path, make_stream):
     write_aedat4(good, {"A": s})
     data = good.read_bytes()
     cases = {
-        "short.aedat4": (data[:200], "corrupted or truncated"),
+        "short.aedat4": (data[:200], "header size 692 does not fit the 200-byte file"),
         "half.aedat4": (data[: len(data) // 2], "truncated|corrupted"),
         "magic.aedat4": (b"#!AER-DAT3.1\r\n" + data[14:], "content|unrecognised"),
         "labelled.h5": (data, "extension '.h5' says h5 but the content is aedat4"),
@@ -167,8 +167,8 @@ def test_coordinates_outside_declared_sensor(tmp_path, make_stream):
     left = make_stream(500, seed=1)
     path = tmp_path / "small.aedat4"
     dv_stereo_file(path, left, left, resolution=(200, 100))
-    with open(path) as rec:
-        with pytest.raises(RecordingError, match="outside the 200x100 sensor"):
+    with pytest.raises(RecordingError, match="x=345.*width=200|outside the 200x100 sensor"):
+        with open(path) as rec:  # faery's packet check at open already sees it
             rec.events("left")
 
 
