@@ -178,3 +178,13 @@ def test_bad_inputs():
         CensusMatcher().compute(np.zeros((10, 20)), np.zeros((10, 20)))
     with pytest.raises(ShapeError, match="times_us"):
         census_sgm(np.zeros((10, 20)), np.zeros((10, 20)), times_us=[1], window_us=1)
+
+
+@pytest.mark.parametrize("representation", ["time_surface", "binary"])
+def test_time_surface_and_binary_bins(slanted_pair, representation):
+    left, right, _ = slanted_pair
+    truth = hybridstereo.synthetic.slanted_plane_disparity()
+    d = census_sgm(left, right, times_us=50_000, window_us=20_000, max_disp=64, representation=representation)
+    ok = np.isfinite(d)
+    assert d.shape == (260, 346) and ok.mean() > 0.5
+    assert np.abs(d[ok] - truth[ok]).mean() < 0.5
