@@ -5,8 +5,9 @@ new array (inputs are never modified). Called with the stream alone, the whole
 stream is one window ``[t_first, t_last + 1)`` µs and the output is ``[C, H, W]``.
 Called with ``times_us=`` and ``window_us=``, bin k holds the events with
 ``times_us[k] - window_us <= t < times_us[k]`` (half-open, bins *ending* at the
-label times, DESIGN §2), the output is ``[N, C, H, W]``, and all bins are computed
-in one Numba call. An empty stream or bin gives zeros (the surface of active
+label times, DESIGN §2), the output is ``[N, C, H, W]``, and all bins go through
+one Numba kernel call (plus one per-pixel finishing kernel for the paper image
+and the surfaces) — never a Python loop over bins. An empty stream or bin gives zeros (the surface of active
 events gives its documented fill value, NaN).
 """
 
