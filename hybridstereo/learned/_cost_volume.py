@@ -48,6 +48,11 @@ def interleave(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
     return torch.stack((left, right), dim=2).reshape(b, 2 * c, h, w)
 
 
+def _functional() -> bool:
+    """True when ops must stay out-of-place: autograd is recording or a tracer (ONNX export) is watching."""
+    return torch.is_grad_enabled() or torch.jit.is_tracing()
+
+
 def _batch_norm(x: torch.Tensor, bn: nn.modules.batchnorm._BatchNorm) -> torch.Tensor:
     """Apply ``bn`` (a BatchNorm3d over channels) to a 4-D tensor whose channel axis is the same."""
     if bn.training and bn.track_running_stats:
@@ -142,7 +147,7 @@ class CostVolume(nn.Module):
             x = F.conv2d(x, weight.repeat(depth, 1, 1, 1), bias.repeat(depth), padding=1, groups=depth)
             if not fold:
                 x = _batch_norm(x.reshape(n * depth, out_ch, h, w), bn).reshape(n, depth * out_ch, h, w)
-            if torch.is_grad_enabled():
+            if _functional():
                 x = F.relu(x) * mask.to(x.dtype)
             else:
                 x = x.relu_().mul_(mask.to(x.dtype))
@@ -172,7 +177,7 @@ class CostVolume(nn.Module):
             return self._gated(lefts, shifted, None)
         g = self._pooled_gate(left, right, ds) if self.kind == "dynamic" else None
         left_weight = mask if g is None else g.to(left.dtype) * mask  # [b?, n_d, c?, 1, w]
-        if torch.is_grad_enabled():
+        if _functional():
             right_part = torch.stack(views, dim=1)
             if g is not None:
                 right_part = right_part * (1 - g).to(left.dtype)

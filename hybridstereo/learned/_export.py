@@ -77,7 +77,7 @@ def export_onnx(model: nn.Module, path, *, height: int = 272, width: int = 352, 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        with warnings.catch_warnings(), torch.no_grad():
+        with warnings.catch_warnings():
             # The TorchScript exporter (the dynamo one needs onnxscript, not a dependency) and its helpers
             # announce their own deprecation; scoped to this call, and the graph is checked by the parity test.
             warnings.filterwarnings("ignore", category=DeprecationWarning)

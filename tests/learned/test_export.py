@@ -32,7 +32,9 @@ def test_activeeventnet_onnx_parity(tmp_path):
     assert np.abs(_run(path, left, right) - expected).max() < 1e-3
 
 
+@pytest.mark.slow
 def test_activeeventnet_plus_onnx_parity(tmp_path):
+    """Slow (~30 s on a loaded 2-core CPU): ``pytest tests/learned -m slow``."""
     torch.manual_seed(1)
     model = randomise_batchnorm(ActiveEventNetPlus(max_disp=48, num_bins=2)).eval()
     path = export_onnx(model, tmp_path / "plus.onnx", height=32, width=64)
