@@ -13,7 +13,7 @@ Prints, all in one process so the ratios compare like with like:
 
 Run from the repository root on a quiet machine::
 
-    .venv/bin/python benchmarks/classical.py                    # everything (simulates ~1 min)
+    .venv/bin/python benchmarks/classical.py                    # everything (simulation: minutes)
     .venv/bin/python benchmarks/classical.py --only speed --repeats 50
     .venv/bin/python benchmarks/classical.py --data synthetic   # no simulator: blinking-dot pairs
 
@@ -132,7 +132,7 @@ def pattern_vs_plain(left, right, times, gt, label: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=30)
-    ap.add_argument("--duration-s", type=float, default=0.5, help="simulated seconds per scene")
+    ap.add_argument("--duration-s", type=float, default=0.3, help="simulated seconds per scene")
     ap.add_argument("--data", choices=("sim", "synthetic"), default="sim")
     ap.add_argument("--only", choices=("speed", "accuracy", "pattern", "static"), action="append")
     ap.add_argument("--seed", type=int, default=0)

@@ -260,7 +260,7 @@ def _first_frequency(stream: EventStream, times: np.ndarray, hist_us: int, f_min
 
 
 def pattern_sgm(left: EventStream, right: EventStream, times_us, window_us: int, *, f_mod=None,
-                sharpness: float = 4.0, min_evidence: float = 0.02, clock_sync: bool = True,
+                sharpness: float = 4.0, min_evidence: float = 0.01, clock_sync: bool = True,
                 return_confidence: bool = False, **census_kwargs):
     """Census SGM on lock-in pattern images, answering only where the dots are seen.
 
