@@ -193,6 +193,13 @@ def pattern_image(stream: EventStream, t_end_us: int, window_us: int, f_mod=None
     Returns
     -------
     image : ndarray, shape (H, W), float32, ≥ 0
+        All zeros when the history holds fewer than 2 events.
+
+    Raises
+    ------
+    EventFormatError
+        ``f_mod`` is None and the history is too short to estimate it (see
+        :func:`estimate_modulation`).
     """
     _check_stream("stream", stream)
     if isinstance(window_us, bool) or not isinstance(window_us, (int, np.integer)) or window_us <= 0:
