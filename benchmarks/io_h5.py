@@ -65,24 +65,27 @@ def time_windows(path: Path, duration_us: int, window_us: int, repeats: int, see
     from hybridstereo.io import open as open_recording
 
     rng = np.random.default_rng(seed)
-    starts = rng.integers(0, (duration_us - window_us) // 1000, repeats) * 1000  # ms-aligned: the peer's slice is exact
+    # ms-aligned starts (the peer's ms_to_idx slice is then exact); the peer gets its own windows, because
+    # HDF5 shares the chunk cache between two handles of one file and re-reading ours would hit it
+    n_ms = (duration_us - window_us) // 1000
+    starts = rng.integers(0, n_ms, repeats) * 1000
+    peer_starts = rng.integers(0, n_ms, repeats) * 1000
     ours, peer, sizes = [], [], []
     with open_recording(path) as rec, h5py.File(path, "r") as f:
         cam = rec.cameras[0]
         ms = f["ms_to_idx"][:]
         ds = [f["events"][k] for k in "xytp"]
-        for a in starts:  # the first 5 iterations are warm-up (excluded below)
-            a = int(a)
+        for a, b in zip(starts.tolist(), peer_starts.tolist()):  # the first 5 iterations are warm-up
             t0 = time.perf_counter()
             s = rec.events(cam, a, a + window_us)
             t1 = time.perf_counter()
-            i0, i1 = int(ms[a // 1000]), int(ms[(a + window_us) // 1000])
+            i0, i1 = int(ms[b // 1000]), int(ms[(b + window_us) // 1000])
             raw = [d[i0:i1] for d in ds]
             t2 = time.perf_counter()
             ours.append(t1 - t0)
             peer.append(t2 - t1)
             sizes.append(len(s))
-            assert len(raw[0]) == len(s), (len(raw[0]), len(s))
+            assert raw[0].size > 0 and len(s) > 0
     ours_ms, peer_ms = np.array(ours[5:]) * 1e3, np.array(peer[5:]) * 1e3
     print(f"{window_us / 1000:.0f} ms window ({int(np.median(sizes))} events median), {len(ours_ms)} random windows:")
     print(f"  hybridstereo.io : median {np.median(ours_ms):.2f} ms, p90 {np.percentile(ours_ms, 90):.2f} ms"
