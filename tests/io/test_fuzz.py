@@ -67,7 +67,7 @@ def read_everything(path):
                 rec.triggers(c)
 
 
-@settings(max_examples=120, deadline=None, derandomize=True, database=None,
+@settings(max_examples=400, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(fmt=st.sampled_from(FORMATS), cut=st.floats(0.0, 1.0), n_flips=st.integers(0, 6),
        flips=st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(0, 255)), min_size=6, max_size=6),
