@@ -326,11 +326,16 @@ class SequenceWriter:
 
 def _load_calibration(path: Path):
     """The sequence's ``cam_to_cam.yaml`` as a :class:`~hybridstereo.geometry.StereoCalibration`."""
+    import yaml
+
     from ..geometry import StereoCalibration
 
     try:
-        return StereoCalibration.from_yaml(path)
-    except (ValueError, OSError, KeyError, TypeError) as exc:  # CalibrationError is a ValueError
+        intrinsics = (yaml.safe_load(path.read_text()) or {}).get("intrinsics", {})
+        # DSEC's own file holds four cameras: the event pair is cam0 (left) and cam3 (right)
+        pair = {"left": "cam0", "right": "cam3"} if isinstance(intrinsics, dict) and "cam3" in intrinsics else {}
+        return StereoCalibration.from_yaml(path, **pair)
+    except (ValueError, OSError, KeyError, TypeError, AttributeError, yaml.YAMLError) as exc:  # CalibrationError: ValueError
         raise RecordingError(f"{where(path)}cannot read the calibration: {exc}") from exc
 
 

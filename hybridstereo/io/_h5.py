@@ -393,10 +393,39 @@ def read_h5_recording(path, *, sensor_size=None) -> Recording:
         raise
 
 
+def _sidecar_size(path: Path):
+    """Sensor size from the sequence folder around ``<seq>/events/<camera>/events.h5`` (meta.json or calibration)."""
+    folder = path.resolve().parent
+    if folder.parent.name != "events":
+        return None, None
+    seq = folder.parent.parent
+    meta = seq / "meta.json"
+    if meta.is_file():
+        import json
+
+        try:
+            data = json.loads(meta.read_text())
+            return (int(data["width"]), int(data["height"])), str(meta)
+        except (ValueError, KeyError, TypeError):
+            pass
+    calib = seq / "calibration" / "cam_to_cam.yaml"
+    if calib.is_file():
+        import yaml
+
+        try:
+            res = yaml.safe_load(calib.read_text())["intrinsics"]["cam0"]["resolution"]
+            return (int(res[0]), int(res[1])), str(calib)
+        except (yaml.YAMLError, KeyError, TypeError, IndexError, ValueError):
+            pass
+    return None, None
+
+
 def _read_h5_recording(f, path, sensor_size):
     if "events" in f:
         f.close()
-        src = DsecH5Source(path, _camera_name_from_path(path), sensor_size=sensor_size)
+        stored, stored_from = _sidecar_size(path)
+        src = DsecH5Source(path, _camera_name_from_path(path), sensor_size=sensor_size, stored_size=stored,
+                           stored_from=stored_from or "the file")
         return Recording(path, [src], format="dsec-h5")
     if is_mvsec(f):
         names = [c for c in f["davis"].keys() if hasattr(f["davis"][c], "keys") and "events" in f["davis"][c]]

@@ -256,3 +256,17 @@ def test_damaged_files_raise_typed_errors(tmp_path, stream, damage):
         with open(path, sensor_size=(346, 260)) as rec:
             rec.events(rec.cameras[0])
     assert str(path) in str(info.value)
+
+
+def test_sensor_size_from_dsec_sequence_calibration(tmp_path, make_stream):
+    # a DSEC download: events/left/events.h5 without size attributes, size in calibration/cam_to_cam.yaml
+    s = make_stream(500, width=640, height=480)
+    seq = tmp_path / "zurich_city_00_a"
+    (seq / "events" / "left").mkdir(parents=True)
+    (seq / "calibration").mkdir()
+    dsec_file(seq / "events" / "left" / "events.h5", s.x, s.y, s.t, s.p, 0)
+    (seq / "calibration" / "cam_to_cam.yaml").write_text(
+        "intrinsics:\n  cam0:\n    resolution: [640, 480]\n    camera_matrix: [1, 1, 1, 1]\n")
+    with open(seq / "events" / "left" / "events.h5") as rec:  # no SensorSizeWarning
+        assert rec.cameras == ("left",) and rec.sensor_size == (640, 480)
+        assert rec.events("left").equals(s)
