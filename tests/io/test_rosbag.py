@@ -10,7 +10,7 @@ from hybridstereo.io.rosbag import EVENT_ARRAY_MSG, encode_event_array, typestor
 T0_US = 1_650_000_000_123_456
 
 
-def third_party_bag(path, ros, streams, *, images=(), per_message=700, frame_id="davis"):
+def third_party_bag(path, ros, streams, *, images=(), per_message=700, frame_id="davis", storage=None):
     """Messages built as rosbags objects and serialized by rosbags itself."""
     store = typestore(ros)
     Event = store.types["dvs_msgs/msg/Event"]
@@ -21,7 +21,10 @@ def third_party_bag(path, ros, streams, *, images=(), per_message=700, frame_id=
     ser = store.serialize_ros1 if ros == "ros1" else store.serialize_cdr
     hdr = (lambda sec, nsec, seq: Header(seq=seq, stamp=Time(sec=sec, nanosec=nsec), frame_id=frame_id)) \
         if ros == "ros1" else (lambda sec, nsec, seq: Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame_id))
-    writer = rosbag1.Writer(path) if ros == "ros1" else rosbag2.Writer(path, version=9)
+    if ros == "ros1":
+        writer = rosbag1.Writer(path)
+    else:
+        writer = rosbag2.Writer(path, version=9, storage_plugin=storage or rosbag2.StoragePlugin.SQLITE3)
     writer.open()
     msgs = []
     for topic, s in streams.items():
@@ -102,6 +105,19 @@ def test_write_bag_round_trip(tmp_path, make_stream, ros):
         assert rec.events("right", 10_000, 20_000).equals(right.window(10_000, 20_000))
     with open(path, topics=["/davis/right/events"]) as rec:
         assert rec.cameras == ("/davis/right/events",) and rec.t_offset_us == T0_US + right.t[0]
+
+
+def test_ros2_mcap_storage(tmp_path, make_stream):
+    s = make_stream(1500, seed=8)
+    path = tmp_path / "mcapbag"
+    third_party_bag(path, "ros2", {"/events": s}, storage=rosbag2.StoragePlugin.MCAP)
+    (mcap,) = path.glob("*.mcap")
+    for target in (path, mcap):  # the folder or its .mcap file
+        with open(target) as rec:
+            back = rec.events("/events")
+            np.testing.assert_array_equal(back.t + rec.t_offset_us - T0_US, s.t)
+            np.testing.assert_array_equal(back.x, s.x)
+            np.testing.assert_array_equal(back.p, s.p)
 
 
 def test_msg_definition_is_dvs_msgs():
