@@ -22,8 +22,8 @@ import gc
 import os
 import struct
 from pathlib import Path
-from xml.etree import ElementTree
 from typing import Mapping
+from xml.etree import ElementTree
 
 import numpy as np
 

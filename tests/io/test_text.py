@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from hybridstereo import EventStream
 from hybridstereo.io import RecordingError, SensorSizeWarning, open
 from hybridstereo.io.text import write_npz, write_text
 
