@@ -79,7 +79,7 @@ def _hf_height(hf_atlas, hi, sx, sy, x, y):
             + (hf_atlas[hi, y0 + 1, x0] * (1 - ax) + hf_atlas[hi, y0 + 1, x0 + 1] * ax) * ay)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _hit_plane(sx, sy, ox, oy, oz, dx, dy, dz, tbest):
     """Rectangle ``sx × sy`` in local z = 0: (t, nx, ny, nz, u, v); t = inf when missed."""
     if abs(dz) < 1e-12:
@@ -92,7 +92,7 @@ def _hit_plane(sx, sy, ox, oy, oz, dx, dy, dz, tbest):
     return t, 0.0, 0.0, 1.0, x + 0.5 * sx, y + 0.5 * sy
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _hit_sphere(r, ox, oy, oz, dx, dy, dz, tbest):
     """Sphere of radius r at the origin (unit direction)."""
     b = ox * dx + oy * dy + oz * dz
@@ -112,7 +112,7 @@ def _hit_sphere(r, ox, oy, oz, dx, dy, dz, tbest):
     return t, x, y, z, math.atan2(x, z) * r, math.asin(max(-1.0, min(1.0, y))) * r
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _slab(lx, ly, zlo, zhi, ox, oy, oz, dx, dy, dz):
     """Ray against the box [-lx, lx] × [-ly, ly] × [zlo, zhi]: (tnear, tfar, axis of tnear)."""
     tnear = -_INF
@@ -149,7 +149,7 @@ def _slab(lx, ly, zlo, zhi, ox, oy, oz, dx, dy, dz):
     return tnear, tfar, axis
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _hit_box(sx, sy, sz, ox, oy, oz, dx, dy, dz, tbest):
     """Box with edge lengths (sx, sy, sz) centred at the origin."""
     lx, ly, lz = 0.5 * sx, 0.5 * sy, 0.5 * sz
@@ -177,7 +177,9 @@ def _hit_heightfield(sx, sy, hmin, hmax, hf_atlas, hi, ox, oy, oz, dx, dy, dz, t
     tb = min(tfar, tbest)
     if tnear > tfar or ta >= tb:
         return _INF, 0.0, 0.0, 1.0, 0.0, 0.0
-    n_steps = 16
+    # march about one step per heightfield cell crossed (a ray meeting the relief head-on crosses few)
+    cells = math.sqrt(dx * dx + dy * dy) * (tb - ta) / min(sx / (hf_atlas.shape[2] - 1), sy / (hf_atlas.shape[1] - 1))
+    n_steps = min(16, max(3, int(cells) + 2))
     prev_t = ta
     prev_f = oz + ta * dz - _hf_height(hf_atlas, hi, sx, sy, ox + ta * dx, oy + ta * dy)
     hit = -1.0
@@ -188,7 +190,7 @@ def _hit_heightfield(sx, sy, hmin, hmax, hf_atlas, hi, ox, oy, oz, dx, dy, dz, t
             lo_t = prev_t
             hi_t = t
             f_lo = prev_f
-            for _ in range(12):
+            for _ in range(10):
                 mid = 0.5 * (lo_t + hi_t)
                 fm = oz + mid * dz - _hf_height(hf_atlas, hi, sx, sy, ox + mid * dx, oy + mid * dy)
                 if (fm <= 0.0) == (f_lo <= 0.0):
@@ -212,75 +214,70 @@ def _hit_heightfield(sx, sy, hmin, hmax, hf_atlas, hi, ox, oy, oz, dx, dy, dz, t
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def _cast_one(cx_w, cy_w, cz_w, dwx, dwy, dwz, obj, hf_atlas, tex_atlas):
-    """Closest hit of one world ray (unit direction): (t, X(3), n(3), albedo, object id)."""
-    best_t = _INF
-    best_id = -1
-    bnx = 0.0
-    bny = 0.0
-    bnz = 0.0
-    bu = 0.0
-    bv = 0.0
-    for k in range(obj.shape[0]):
-        px = cx_w - obj[k, OBJ_POS]
-        py = cy_w - obj[k, OBJ_POS + 1]
-        pz = cz_w - obj[k, OBJ_POS + 2]
-        bnd = obj[k, OBJ_BOUND]
-        bproj = -(px * dwx + py * dwy + pz * dwz)
-        c2 = px * px + py * py + pz * pz - bproj * bproj
-        if c2 > bnd * bnd:
-            continue  # the ray misses the bounding sphere
-        half = math.sqrt(bnd * bnd - c2)
-        if bproj + half <= _TMIN or bproj - half >= best_t:
-            continue
-        r0 = obj[k, OBJ_R]
-        r1 = obj[k, OBJ_R + 1]
-        r2 = obj[k, OBJ_R + 2]
-        r3 = obj[k, OBJ_R + 3]
-        r4 = obj[k, OBJ_R + 4]
-        r5 = obj[k, OBJ_R + 5]
-        r6 = obj[k, OBJ_R + 6]
-        r7 = obj[k, OBJ_R + 7]
-        r8 = obj[k, OBJ_R + 8]
-        ox = r0 * px + r1 * py + r2 * pz
-        oy = r3 * px + r4 * py + r5 * pz
-        oz = r6 * px + r7 * py + r8 * pz
-        dx = r0 * dwx + r1 * dwy + r2 * dwz
-        dy = r3 * dwx + r4 * dwy + r5 * dwz
-        dz = r6 * dwx + r7 * dwy + r8 * dwz
-        kind = obj[k, OBJ_KIND]
-        sx = obj[k, OBJ_SIZE]
-        sy = obj[k, OBJ_SIZE + 1]
-        if kind == 0.0:
-            t, nx, ny, nz, u, v = _hit_plane(sx, sy, ox, oy, oz, dx, dy, dz, best_t)
-        elif kind == 1.0:
-            t, nx, ny, nz, u, v = _hit_box(sx, sy, obj[k, OBJ_SIZE + 2], ox, oy, oz, dx, dy, dz, best_t)
-        elif kind == 2.0:
-            t, nx, ny, nz, u, v = _hit_sphere(sx, ox, oy, oz, dx, dy, dz, best_t)
-        else:
-            t, nx, ny, nz, u, v = _hit_heightfield(sx, sy, obj[k, OBJ_HMIN], obj[k, OBJ_HMAX], hf_atlas,
-                                                   int(obj[k, OBJ_HF]), ox, oy, oz, dx, dy, dz, best_t)
-        if t < best_t:
-            best_t = t
-            best_id = k
-            # back to world axes: n_w = R_wlᵀ n_l
-            bnx = r0 * nx + r3 * ny + r6 * nz
-            bny = r1 * nx + r4 * ny + r7 * nz
-            bnz = r2 * nx + r5 * ny + r8 * nz
-            bu = u
-            bv = v
-    if best_id < 0:
-        return _INF, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1
-    ti = int(obj[best_id, OBJ_TEX])
+def _local_ray(obj, k, px, py, pz, dwx, dwy, dwz):
+    """Ray origin offset (px, py, pz) and direction in object k's local frame."""
+    r0 = obj[k, OBJ_R]
+    r1 = obj[k, OBJ_R + 1]
+    r2 = obj[k, OBJ_R + 2]
+    r3 = obj[k, OBJ_R + 3]
+    r4 = obj[k, OBJ_R + 4]
+    r5 = obj[k, OBJ_R + 5]
+    r6 = obj[k, OBJ_R + 6]
+    r7 = obj[k, OBJ_R + 7]
+    r8 = obj[k, OBJ_R + 8]
+    return (r0 * px + r1 * py + r2 * pz, r3 * px + r4 * py + r5 * pz, r6 * px + r7 * py + r8 * pz,
+            r0 * dwx + r1 * dwy + r2 * dwz, r3 * dwx + r4 * dwy + r5 * dwz, r6 * dwx + r7 * dwy + r8 * dwz)
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _culled(obj, k, px, py, pz, dwx, dwy, dwz, best_t):
+    """True when the ray misses object k's bounding sphere or meets it beyond ``best_t``."""
+    bnd = obj[k, OBJ_BOUND]
+    bproj = -(px * dwx + py * dwy + pz * dwz)
+    c2 = px * px + py * py + pz * pz - bproj * bproj
+    if c2 > bnd * bnd:
+        return True
+    half = math.sqrt(bnd * bnd - c2)
+    return bproj + half <= _TMIN or bproj - half >= best_t
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _to_world(obj, k, nx, ny, nz):
+    """Local normal → world normal (R_wlᵀ n)."""
+    return (obj[k, OBJ_R] * nx + obj[k, OBJ_R + 3] * ny + obj[k, OBJ_R + 6] * nz,
+            obj[k, OBJ_R + 1] * nx + obj[k, OBJ_R + 4] * ny + obj[k, OBJ_R + 7] * nz,
+            obj[k, OBJ_R + 2] * nx + obj[k, OBJ_R + 5] * ny + obj[k, OBJ_R + 8] * nz)
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _write_hit(yy, xx, obj, tex_atlas, t, uz, cx_w, cy_w, cz_w, dwx, dwy, dwz, k, nx, ny, nz, u, v,
+               out_z, out_X, out_n, out_albedo, out_id):
+    wx, wy, wz = _to_world(obj, k, nx, ny, nz)
+    ti = int(obj[k, OBJ_TEX])
     ts = tex_atlas.shape[1]
-    albedo = _bilinear_wrap(tex_atlas, ti, bu / obj[best_id, OBJ_TEXSIZE] * ts,
-                            bv / obj[best_id, OBJ_TEXSIZE + 1] * ts)
-    return (best_t, cx_w + best_t * dwx, cy_w + best_t * dwy, cz_w + best_t * dwz, bnx, bny, bnz, albedo, best_id)
+    out_id[yy, xx] = k
+    out_albedo[yy, xx] = _bilinear_wrap(tex_atlas, ti, u / obj[k, OBJ_TEXSIZE] * ts, v / obj[k, OBJ_TEXSIZE + 1] * ts)
+    out_z[yy, xx] = t * uz
+    out_X[yy, xx, 0] = cx_w + t * dwx
+    out_X[yy, xx, 1] = cy_w + t * dwy
+    out_X[yy, xx, 2] = cz_w + t * dwz
+    out_n[yy, xx, 0] = wx
+    out_n[yy, xx, 1] = wy
+    out_n[yy, xx, 2] = wz
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id):
-    h, w = out_z.shape
+    """One image row: analytic primitives first, then heightfields limited by the nearest hit so far."""
+    w = out_z.shape[1]
+    cx_w = c_w[0]
+    cy_w = c_w[1]
+    cz_w = c_w[2]
+    n_obj = obj.shape[0]
+    has_hf = False
+    for k in range(n_obj):
+        if obj[k, OBJ_KIND] == 3.0:
+            has_hf = True
     for xx in range(w):
         ux = (xx - cx) / fx
         uy = (yy - cy) / fy
@@ -291,17 +288,59 @@ def _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, ou
         dwx = R_cw[0, 0] * ux + R_cw[0, 1] * uy + R_cw[0, 2] * uz
         dwy = R_cw[1, 0] * ux + R_cw[1, 1] * uy + R_cw[1, 2] * uz
         dwz = R_cw[2, 0] * ux + R_cw[2, 1] * uy + R_cw[2, 2] * uz
-        t, X0, X1, X2, n0, n1, n2, alb, oid = _cast_one(c_w[0], c_w[1], c_w[2], dwx, dwy, dwz, obj, hf_atlas,
-                                                        tex_atlas)
-        out_id[yy, xx] = oid
-        out_albedo[yy, xx] = alb
-        out_z[yy, xx] = t * uz
-        out_X[yy, xx, 0] = X0
-        out_X[yy, xx, 1] = X1
-        out_X[yy, xx, 2] = X2
-        out_n[yy, xx, 0] = n0
-        out_n[yy, xx, 1] = n1
-        out_n[yy, xx, 2] = n2
+        best_t = _INF
+        best_k = -1
+        bnx = 0.0
+        bny = 0.0
+        bnz = 1.0
+        bu = 0.0
+        bv = 0.0
+        for k in range(n_obj):
+            kind = obj[k, OBJ_KIND]
+            if kind == 3.0:
+                continue
+            px = cx_w - obj[k, OBJ_POS]
+            py = cy_w - obj[k, OBJ_POS + 1]
+            pz = cz_w - obj[k, OBJ_POS + 2]
+            if _culled(obj, k, px, py, pz, dwx, dwy, dwz, best_t):
+                continue
+            ox, oy, oz, dx, dy, dz = _local_ray(obj, k, px, py, pz, dwx, dwy, dwz)
+            sx = obj[k, OBJ_SIZE]
+            sy = obj[k, OBJ_SIZE + 1]
+            if kind == 0.0:
+                t, nx, ny, nz, u, v = _hit_plane(sx, sy, ox, oy, oz, dx, dy, dz, best_t)
+            elif kind == 1.0:
+                t, nx, ny, nz, u, v = _hit_box(sx, sy, obj[k, OBJ_SIZE + 2], ox, oy, oz, dx, dy, dz, best_t)
+            else:
+                t, nx, ny, nz, u, v = _hit_sphere(sx, ox, oy, oz, dx, dy, dz, best_t)
+            if t < best_t:
+                best_t, best_k, bnx, bny, bnz, bu, bv = t, k, nx, ny, nz, u, v
+        if has_hf:
+            for k in range(n_obj):
+                if obj[k, OBJ_KIND] != 3.0:
+                    continue
+                px = cx_w - obj[k, OBJ_POS]
+                py = cy_w - obj[k, OBJ_POS + 1]
+                pz = cz_w - obj[k, OBJ_POS + 2]
+                if _culled(obj, k, px, py, pz, dwx, dwy, dwz, best_t):
+                    continue
+                ox, oy, oz, dx, dy, dz = _local_ray(obj, k, px, py, pz, dwx, dwy, dwz)
+                t, nx, ny, nz, u, v = _hit_heightfield(obj[k, OBJ_SIZE], obj[k, OBJ_SIZE + 1], obj[k, OBJ_HMIN],
+                                                       obj[k, OBJ_HMAX], hf_atlas, int(obj[k, OBJ_HF]), ox, oy, oz,
+                                                       dx, dy, dz, best_t)
+                if t < best_t:
+                    best_t, best_k, bnx, bny, bnz, bu, bv = t, k, nx, ny, nz, u, v
+        if best_k < 0:
+            out_id[yy, xx] = -1
+            out_albedo[yy, xx] = 0.0
+            out_z[yy, xx] = _INF
+            for c in range(3):
+                out_X[yy, xx, c] = 0.0
+                out_n[yy, xx, c] = 0.0
+            out_n[yy, xx, 2] = 1.0
+        else:
+            _write_hit(yy, xx, obj, tex_atlas, best_t, uz, cx_w, cy_w, cz_w, dwx, dwy, dwz, best_k, bnx, bny, bnz,
+                       bu, bv, out_z, out_X, out_n, out_albedo, out_id)
 
 
 @nb.njit(cache=True, error_model="numpy", parallel=True)
