@@ -142,18 +142,23 @@ def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us:
                         w.add_frame(c, t, img)
                     if has_triggers and len(triggers[c]):
                         w.add_triggers(c, triggers[c]["t"], triggers[c]["type"])
+        elif fmt in ("ros1", "ros2"):
+            from ._rosbag import BagWriter
+
+            topics = {c: (c if c.startswith("/") else f"/{c}/events") for c in cams}
+            with BagWriter(dst, {topics[c]: rec.camera_sensor_size(c) for c in cams}, t_offset_us=offset,
+                           ros=fmt) as w:
+                for c in cams:
+                    for s in windows(c):
+                        w.append_events(topics[c], s)
+                        counts[c] += len(s)
         else:
             streams = {}
             for c in cams:
                 parts = list(windows(c))
                 streams[c] = EventStream.concatenate(parts) if parts else EventStream.empty(*rec.camera_sensor_size(c))
                 counts[c] = len(streams[c])
-            if fmt in ("ros1", "ros2"):
-                from ._rosbag import write_bag
-
-                topics = {(c if c.startswith("/") else f"/{c}/events"): s for c, s in streams.items()}
-                write_bag(dst, topics, t_offset_us=offset, ros=fmt)
-            elif fmt == "npz":
+            if fmt == "npz":
                 from ._text import write_npz
 
                 write_npz(dst, {c.strip("/").replace("/", "_"): s for c, s in streams.items()}, t_offset_us=offset)

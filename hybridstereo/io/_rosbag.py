@@ -12,6 +12,7 @@ Event times are converted as ``sec·10⁶ + nsec // 1000`` (exact for µs timest
 
 from __future__ import annotations
 
+import shutil
 import struct
 from pathlib import Path
 from typing import Mapping
@@ -20,7 +21,7 @@ import numpy as np
 
 from ..events import EVENT_DTYPE, EventStream
 from ._errors import RecordingError, where
-from ._recording import CameraSource, Recording, resolve_sensor_size, validate_events
+from ._recording import CameraSource, Recording, check_sensor_size, resolve_sensor_size, validate_events
 
 EVENT_MSG = """\
 uint16 x
@@ -393,42 +394,104 @@ def encode_event_array(events: np.ndarray, width: int, height: int, *, seq: int 
     return head + bytes(body)
 
 
+class BagWriter:
+    """Write ``dvs_msgs/EventArray`` topics chunk by chunk (ROS1 ``.bag`` or ROS2 bag folder).
+
+    Each appended chunk is cut into messages of ``events_per_message`` events, serialized
+    with numpy (:func:`encode_event_array`) and written at once, so memory stays bounded.
+    A message's bag time is its last event time. Written event times are
+    ``t + t_offset_us`` (absolute µs, must be ≥ 0).
+
+    Parameters
+    ----------
+    path : path-like
+        ``.bag`` file (ROS1) or bag folder (ROS2); must not exist. Removed again when the
+        ``with`` block fails.
+    topics : mapping of str to (width, height)
+        Event topics (e.g. ``/dvs/left/events``) and their sensor sizes.
+    """
+
+    def __init__(self, path, topics: Mapping[str, tuple[int, int]], *, t_offset_us: int = 0, ros: str = "ros1",
+                 events_per_message: int = 10_000):
+        from rosbags import rosbag1, rosbag2
+
+        if ros not in ("ros1", "ros2"):
+            raise RecordingError(f"ros must be 'ros1' or 'ros2', got {ros!r}")
+        if not isinstance(topics, Mapping) or not topics:
+            raise RecordingError("topics must be a non-empty mapping of topic -> (width, height)")
+        if not isinstance(events_per_message, (int, np.integer)) or events_per_message <= 0:
+            raise RecordingError(f"events_per_message must be a positive integer, got {events_per_message!r}")
+        self.path = Path(path)
+        if self.path.exists():
+            raise RecordingError(f"{where(path)}already exists")
+        self._sizes = {t: check_sensor_size(size, path) for t, size in topics.items()}
+        self._offset, self._ros, self._per_message = int(t_offset_us), ros, int(events_per_message)
+        self._writer = rosbag1.Writer(self.path) if ros == "ros1" else rosbag2.Writer(self.path, version=9)
+        self._writer.open()
+        store = typestore(ros)
+        self._conns = {t: self._writer.add_connection(t, EVENT_ARRAY_TYPE, typestore=store) for t in topics}
+        self._seq = {t: 0 for t in topics}
+        self._last = {t: None for t in topics}
+        self._closed = False
+
+    def append_events(self, topic: str, events: EventStream) -> None:
+        """Append a time-ordered chunk of ``topic``'s events."""
+        if self._closed:
+            raise RecordingError(f"{where(self.path)}writer is closed")
+        if topic not in self._conns:
+            raise RecordingError(f"{where(self.path)}unknown topic {topic!r}; declared {list(self._conns)}")
+        if not isinstance(events, EventStream) or (events.width, events.height) != self._sizes[topic]:
+            raise RecordingError(f"append_events({topic!r}): expected an EventStream of sensor "
+                                 f"{self._sizes[topic][0]}x{self._sizes[topic][1]}")
+        if len(events) == 0:
+            return
+        t0 = int(events.t[0]) + self._offset
+        if t0 < 0:
+            raise RecordingError(f"append_events({topic!r}): t + t_offset_us = {t0} < 0; ROS times need t ≥ 0")
+        if self._last[topic] is not None and t0 < self._last[topic]:
+            raise RecordingError(f"append_events({topic!r}): chunk starts before the last written event; "
+                                 "append in time order")
+        ev = events.events
+        w, h = self._sizes[topic]
+        for a in range(0, len(ev), self._per_message):
+            chunk = ev[a:a + self._per_message].copy()
+            chunk["t"] += np.int64(self._offset)
+            data = encode_event_array(chunk, w, h, seq=self._seq[topic], ros=self._ros)
+            self._writer.write(self._conns[topic], int(chunk["t"][-1]) * 1000, data)
+            self._seq[topic] += 1
+        self._last[topic] = int(ev["t"][-1]) + self._offset
+
+    def close(self) -> None:
+        """Finish the bag."""
+        if not self._closed:
+            self._closed = True
+            self._writer.close()
+
+    def abort(self) -> None:
+        """Close and delete what was written."""
+        self.close()
+        if self.path.is_dir():
+            shutil.rmtree(self.path)
+        elif self.path.exists():
+            self.path.unlink()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+
 def write_bag(path, streams: Mapping[str, EventStream], *, t_offset_us: int = 0, ros: str = "ros1",
               events_per_message: int = 10_000) -> None:
-    """Write topics of ``dvs_msgs/EventArray`` (dict topic -> EventStream) as a ROS1 ``.bag`` or ROS2 folder.
-
-    Event times written are ``t + t_offset_us`` (absolute µs, must be ≥ 0); each
-    message's bag time is its last event time.
-    """
-    from rosbags import rosbag1, rosbag2
-
-    if ros not in ("ros1", "ros2"):
-        raise RecordingError(f"ros must be 'ros1' or 'ros2', got {ros!r}")
+    """Write whole streams (dict topic -> EventStream) as ``dvs_msgs/EventArray`` topics; see :class:`BagWriter`."""
     if not isinstance(streams, Mapping) or not streams or not all(isinstance(s, EventStream) for s in streams.values()):
         raise RecordingError("streams must be a non-empty mapping of topic -> EventStream")
-    if not isinstance(events_per_message, (int, np.integer)) or events_per_message <= 0:
-        raise RecordingError(f"events_per_message must be a positive integer, got {events_per_message!r}")
-    for topic, s in streams.items():
-        if len(s) and int(s.t[0]) + int(t_offset_us) < 0:
-            raise RecordingError(f"{topic}: t + t_offset_us must be ≥ 0 for ROS times")
-    path = Path(path)
-    if path.exists():
-        raise RecordingError(f"{where(path)}already exists")
-    store = typestore(ros)
-    writer = rosbag1.Writer(path) if ros == "ros1" else rosbag2.Writer(path, version=9)
-    try:
-        writer.open()
-        msgs = []
+    with BagWriter(path, {t: (s.width, s.height) for t, s in streams.items()}, t_offset_us=t_offset_us, ros=ros,
+                   events_per_message=events_per_message) as w:
         for topic, s in streams.items():
-            conn = writer.add_connection(topic, EVENT_ARRAY_TYPE, typestore=store)
-            ev = s.events
-            for a in range(0, len(s), events_per_message):
-                chunk = ev[a:a + events_per_message].copy()
-                chunk["t"] += np.int64(t_offset_us)
-                msgs.append((int(chunk["t"][-1]) * 1000, conn,
-                             encode_event_array(chunk, s.width, s.height, seq=a // events_per_message, ros=ros)))
-        msgs.sort(key=lambda m: m[0])
-        for stamp, conn, data in msgs:
-            writer.write(conn, stamp, data)
-    finally:
-        writer.close()
+            w.append_events(topic, s)

@@ -7,7 +7,7 @@ from hybridstereo import EventStream
 from hybridstereo.io import open
 from hybridstereo.io.aedat4 import Aedat4Writer
 from hybridstereo.io.dataset import SequenceWriter
-from hybridstereo.io.rosbag import write_bag
+from hybridstereo.io.rosbag import BagWriter
 
 N = 10_000_000
 CHUNK = 1_000_000
@@ -62,11 +62,14 @@ def test_aedat4_chunked(tmp_path, big_pair):
 
 
 @pytest.mark.slow
-def test_rosbag(tmp_path, big_pair):
+def test_rosbag_chunked(tmp_path, big_pair):
     left, right = big_pair
     path = tmp_path / "big.bag"
-    write_bag(path, {"/dvs/left/events": left, "/dvs/right/events": right}, t_offset_us=1_600_000_000_000_000,
-              events_per_message=20_000)
+    with BagWriter(path, {"/dvs/left/events": (346, 260), "/dvs/right/events": (346, 260)},
+                   t_offset_us=1_600_000_000_000_000, events_per_message=20_000) as w:
+        for a in range(0, N, CHUNK):
+            w.append_events("/dvs/left/events", left[a:a + CHUNK])
+            w.append_events("/dvs/right/events", right[a:a + CHUNK])
     with open(path, t_offset_us=1_600_000_000_000_000) as rec:
         assert rec.events("left").equals(left)
         assert rec.events("right").equals(right)

@@ -5,7 +5,7 @@ import pytest
 from rosbags import rosbag1, rosbag2
 
 from hybridstereo.io import RecordingError, open
-from hybridstereo.io.rosbag import EVENT_ARRAY_MSG, encode_event_array, typestore, write_bag
+from hybridstereo.io.rosbag import EVENT_ARRAY_MSG, BagWriter, encode_event_array, typestore, write_bag
 
 T0_US = 1_650_000_000_123_456
 
@@ -105,6 +105,26 @@ def test_write_bag_round_trip(tmp_path, make_stream, ros):
         assert rec.events("right", 10_000, 20_000).equals(right.window(10_000, 20_000))
     with open(path, topics=["/davis/right/events"]) as rec:
         assert rec.cameras == ("/davis/right/events",) and rec.t_offset_us == T0_US + right.t[0]
+
+
+@pytest.mark.parametrize("ros", ["ros1", "ros2"])
+def test_bag_writer_interleaved_chunks(tmp_path, make_stream, ros):
+    left, right = make_stream(6000, seed=5), make_stream(5000, seed=6)
+    path = tmp_path / ("c.bag" if ros == "ros1" else "c")
+    with BagWriter(path, {"/l/events": (346, 260), "/r/events": (346, 260)}, ros=ros, events_per_message=250) as w:
+        for a in range(0, 6000, 1700):
+            w.append_events("/l/events", left[a:a + 1700])
+            w.append_events("/r/events", right[a:a + 1700])
+        with pytest.raises(RecordingError, match="time order"):
+            w.append_events("/l/events", left[:5])
+    with open(path, t_offset_us=0) as rec:
+        assert rec.events("/l/events").equals(left) and rec.events("/r/events").equals(right)
+        assert rec.events("/r/events", 30_000, 90_000).equals(right.window(30_000, 90_000))
+    with pytest.raises(ZeroDivisionError):
+        with BagWriter(tmp_path / "gone.bag", {"/e": (346, 260)}) as w:
+            w.append_events("/e", left)
+            1 / 0
+    assert not (tmp_path / "gone.bag").exists()
 
 
 def test_ros2_mcap_storage(tmp_path, make_stream):
