@@ -94,7 +94,7 @@ def detect_format(path) -> str:
     return content
 
 
-def open(path, *, sensor_size=None, **options) -> Recording:
+def open(path, *, sensor_size=None, left: str | None = None, right: str | None = None, **options) -> Recording:
     """Open any supported recording as a :class:`Recording`.
 
     Parameters
@@ -106,6 +106,9 @@ def open(path, *, sensor_size=None, **options) -> Recording:
         Used when the file stores no resolution (else the file's own wins and a
         disagreeing argument is an error); without either, max coordinate + 1 with a
         :class:`SensorSizeWarning`.
+    left, right : str, optional
+        Camera names that ``"left"``/``"right"`` should resolve to, for files whose names
+        do not say it (e.g. AEDAT4 cameras named by serial number).
     **options
         Passed to the format's reader (e.g. ``t_unit="s"`` for text, ``topics=`` for bags).
 
@@ -115,6 +118,18 @@ def open(path, *, sensor_size=None, **options) -> Recording:
         Unknown, mislabelled, truncated or corrupted files, events outside the
         sensor or out of time order; the message names the file and the problem.
     """
+    rec = _open(path, sensor_size, options)
+    try:
+        for alias, camera in (("left", left), ("right", right)):
+            if camera is not None:
+                rec.set_alias(alias, camera)
+    except BaseException:
+        rec.close()
+        raise
+    return rec
+
+
+def _open(path, sensor_size, options) -> Recording:
     fmt = detect_format(path)
     p = Path(path)
     if fmt == "sequence":

@@ -246,6 +246,15 @@ class Recording:
             + (f" (aliases {self._aliases})" if self._aliases else "")
         )
 
+    def set_alias(self, alias: str, camera: str) -> None:
+        """Let ``alias`` (e.g. ``"left"``) name ``camera`` (e.g. a serial ``DAVIS346_00000499``)."""
+        if camera not in self._sources:
+            raise RecordingError(f"{where(self._path)}no camera named {camera!r}; the recording has "
+                                 f"{list(self._cameras)}")
+        if alias in self._sources and alias != camera:
+            raise RecordingError(f"{where(self._path)}{alias!r} is already a camera name")
+        self._aliases[alias] = camera
+
     def _source(self, camera: str) -> CameraSource:
         return self._sources[self.resolve_camera(camera)]
 

@@ -101,6 +101,18 @@ def test_chunked_faery_windows(tmp_path, make_stream):
             rec.events("left")
 
 
+def test_left_right_for_serial_names(tmp_path, make_stream):
+    a, b = make_stream(300, seed=1), make_stream(200, seed=2)
+    path = tmp_path / "serials.aedat4"
+    write_aedat4(path, {"DAVIS346_00000499": a, "DAVIS346_00000501": b})
+    with open(path) as rec, pytest.raises(RecordingError, match="no camera named 'left'"):
+        rec.events("left")
+    with open(path, left="DAVIS346_00000501", right="DAVIS346_00000499") as rec:
+        assert rec.events("left").equals(b) and rec.events("right").equals(a)
+    with pytest.raises(RecordingError, match="no camera named 'DAVIS'"):
+        open(path, left="DAVIS")
+
+
 def test_faery_own_encoder_file(tmp_path, make_stream):
     import faery
 
