@@ -22,6 +22,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--to", choices=OUTPUT_FORMATS, default=None, help="output format (default: from OUT's extension)")
     p.add_argument("--camera", action="append", default=None,
                    help="camera to convert (repeatable; default all; 'left'/'right' resolve)")
+    p.add_argument("--left", default=None, help="input camera that 'left' names (when names do not say it)")
+    p.add_argument("--right", default=None, help="input camera that 'right' names")
     p.add_argument("--sensor-size", type=int, nargs=2, metavar=("WIDTH", "HEIGHT"), default=None,
                    help="sensor size when the input stores none")
     p.add_argument("--t-unit", choices=("s", "ms", "us", "ns"), default=None,
@@ -38,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..io import RecordingError, convert, detect_format
 
-    options = {}
+    options = {k: v for k, v in (("left", args.left), ("right", args.right)) if v is not None}
     try:
         if args.t_unit is not None:
             if detect_format(args.input) not in ("text", "npy", "npz"):

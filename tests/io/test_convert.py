@@ -76,3 +76,13 @@ def test_cli(tmp_path, stream, capsys):
     assert main(["convert", str(tmp_path / "junk.h5"), str(tmp_path / "o.h5"), "--quiet"]) == 2
     assert "unrecognised" in capsys.readouterr().err
     assert main(["convert", str(src), str(tmp_path / "p.h5"), "--window-ms", "7"]) == 0  # with the tqdm bar
+
+
+def test_cli_names_the_pair(tmp_path, stereo, capsys):
+    left, right = stereo
+    src = tmp_path / "serials.aedat4"
+    write_aedat4(src, {"DAVIS346_00000499": left, "DAVIS346_00000501": right})
+    assert main(["convert", str(src), str(tmp_path / "seq"), "--quiet", "--left", "DAVIS346_00000499",
+                 "--right", "DAVIS346_00000501"]) == 0
+    with open(tmp_path / "seq") as seq:
+        assert seq.events("left").equals(left) and seq.events("right").equals(right)
