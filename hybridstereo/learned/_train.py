@@ -295,6 +295,11 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     stop_at = total if budget_steps is None else min(total, step + budget_steps)
     t_start = last_ckpt = time.monotonic()
     min_width = 16 * math.ceil(model.settings.max_disp / 16)
+    if rank == 0 and (out / METRICS).is_file():  # drop rows logged after the checkpoint we resume from
+        with open(out / METRICS, newline="") as f:
+            rows = [r for r in csv.reader(f)]
+        with open(out / METRICS, "w", newline="") as f:
+            csv.writer(f).writerows([rows[0], *(r for r in rows[1:] if int(r[0]) <= step)] if rows else [])
     metrics = open(out / METRICS, "a", newline="") if rank == 0 else None
     writer = csv.writer(metrics) if metrics else None
     if writer and metrics.tell() == 0:

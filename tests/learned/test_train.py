@@ -73,6 +73,8 @@ def test_resume_is_bit_exact(dataset, tmp_path):
     settings = tiny()
     first = train(settings, dataset, tmp_path / "split", cache_dir=tmp_path / "cache", budget_steps=2, progress=False)
     assert first["step"] == 2
+    with open(tmp_path / "split" / "metrics.csv", "a") as f:  # a row logged after the checkpoint, then a crash
+        f.write("3,0,0.001,9.9,9.9,9.9,9.9,9.9,32,48,0.1,\n")
     second = train(settings, dataset, tmp_path / "split", cache_dir=tmp_path / "cache", budget_steps=2, progress=False)
     straight = train(settings, dataset, tmp_path / "straight", cache_dir=tmp_path / "cache", budget_steps=4,
                      progress=False)
