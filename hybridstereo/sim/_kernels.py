@@ -452,11 +452,16 @@ def _crossing(level, dt, la, b, tau, k, lf0, lf_end, drift):
     rising = g1 > 0.0
     lo = 0.0
     hi = dt
-    if tau > 0.0 and b == 0.0 and drift == 0.0:
-        ratio = (lf0 - la) / (level - la)
-        if ratio > 1.0:
-            return min(tau * math.log(ratio), dt)
     s = dt * g0 / (g0 - g1)
+    if tau > 0.0:
+        # start from the exact answer without ramp and drift: lf relaxing from lf0 to la
+        ratio = (lf0 - la) / (level - la) if level != la else 0.0
+        if ratio > 1.0:
+            s_exp = tau * math.log(ratio)
+            if b == 0.0 and drift == 0.0:
+                return min(s_exp, dt)
+            if s_exp < dt:
+                s = s_exp
     for _ in range(30):
         g = _lf(s, la, b, tau, k) + drift * s - level
         if (g > 0.0) == rising:
@@ -470,7 +475,7 @@ def _crossing(level, dt, la, b, tau, k, lf0, lf_end, drift):
         s_new = s - g / dg if dg != 0.0 else 0.5 * (lo + hi)
         if not lo < s_new < hi:
             s_new = 0.5 * (lo + hi)
-        if abs(s_new - s) < 1e-10:
+        if abs(s_new - s) < 1e-10:  # 0.1 ns: timestamps are whole µs
             s = s_new
             break
         s = s_new
