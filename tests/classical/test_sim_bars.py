@@ -1,0 +1,49 @@
+"""Issue bars on the simulator's scenes (slow: each scene simulates for tens of seconds).
+
+Run with ``.venv/bin/pytest tests/classical/test_sim_bars.py -m slow -q``.
+"""
+
+import numpy as np
+import pytest
+
+from hybridstereo import representations as rep
+from hybridstereo.classical import census_sgm, from_opencv_disparity, pattern_sgm, SGBMSettings
+from hybridstereo.metrics import evaluate
+
+pytestmark = pytest.mark.slow
+WINDOW_US = 50_000
+
+
+def _scene(preset, **kwargs):
+    from hybridstereo.sim import SimulationSettings, simulate_sequence
+
+    r = simulate_sequence(SimulationSettings.from_preset(preset, duration_s=0.3, seed=0, **kwargs))
+    return r.left, r.right, np.asarray(r.label_times_us), np.asarray(r.disparity, dtype=np.float32)
+
+
+def _bins(stream, times):
+    img = rep.to_single_channel(rep.count_image(stream, times_us=times, window_us=WINDOW_US), mode="sum")
+    return rep.normalize_to_uint8(img)
+
+
+def test_static_projector_off_gives_no_pattern_answers():
+    left, right, times, _ = _scene("static", projector=False, motion="static")
+    d = pattern_sgm(left, right, times, WINDOW_US, max_disp=64, f_mod=60.0)
+    assert np.isfinite(d).mean() < 0.005
+
+
+@pytest.mark.parametrize("preset, kwargs", [("high-speed", {}), ("indoor", dict(light="low")), ("texture-less", {})])
+def test_pattern_aware_beats_plain_event_image(preset, kwargs):
+    left, right, times, gt = _scene(preset, **kwargs)
+    plain = evaluate(census_sgm(_bins(left, times), _bins(right, times), max_disp=64), gt, max_disp=192)
+    aware = evaluate(pattern_sgm(left, right, times, WINDOW_US, max_disp=64), gt, max_disp=192)
+    assert aware["epe"] <= plain["epe"] and aware["d1"] <= plain["d1"] and aware["density"] >= plain["density"]
+
+
+def test_census_no_worse_than_3way_on_active_stereo_bins():
+    left, right, times, gt = _scene("indoor")
+    l8, r8 = _bins(left, times), _bins(right, times)
+    m = SGBMSettings(max_disp=64, mode="3way").create()
+    ref = evaluate(np.stack([from_opencv_disparity(m.compute(a, b), 64) for a, b in zip(l8, r8)]), gt, max_disp=192)
+    ours = evaluate(census_sgm(l8, r8, max_disp=64), gt, max_disp=192)
+    assert ours["epe"] <= ref["epe"] and ours["d1"] <= ref["d1"] and ours["density"] >= ref["density"] - 0.05
