@@ -141,3 +141,16 @@ def test_ddp_two_processes_gloo_via_torchrun(dataset, tmp_path):
     assert ckpt["step"] == 2
     with open(out / "metrics.csv") as f:
         assert len(list(csv.DictReader(f))) == 2
+
+
+def test_other_representations_are_cached_as_float16(dataset, tmp_path):
+    from hybridstereo.io.dataset import open_sequence
+    from hybridstereo.representations import count_image
+
+    split = CachedSplit(precompute_split(dataset, "val", tmp_path, window_us=PERIOD_US, representation="count_image"))
+    assert split.left.dtype == np.float16 and split.channels == split.left.shape[2]
+    seq = open_sequence(dataset / "val" / "seq_c")
+    expected = count_image(seq.events("left"), times_us=[split.samples[0]["t_us"]], window_us=PERIOD_US)
+    assert torch.allclose(split.sample(0)[0], torch.from_numpy(expected.astype(np.float16).astype(np.float32)))
+    with pytest.raises(ModelSettingsError, match="representation"):
+        precompute_split(dataset, "val", tmp_path / "x", window_us=PERIOD_US, representation="_private")
