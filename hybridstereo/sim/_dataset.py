@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ._errors import SimulationError
-from ._settings import RigSettings, SimulationSettings
+from ._settings import RigSettings, SamplingSettings, SimulationSettings
 from ._simulate import Simulator, ideal_calibration, simulation_meta
 
 #: Default chunk written per call of the simulator (a multiple of the 5 ms block).
@@ -82,6 +82,8 @@ class DatasetPlan:
     Every training / validation sequence is a random preset, motion, light and projector
     condition (projector on 3 times out of 4); the test split also holds the real
     Middlebury motorcycle pair rendered as an active recording (never used for training).
+    ``max_depth`` caps the adaptive scene sampling at ``200 · 2^max_depth`` Hz (default 1.6 kHz)
+    so fast scenes stay affordable; ``meta.json`` records how often the cap was reached.
     """
 
     n_train: int = 6
@@ -91,6 +93,7 @@ class DatasetPlan:
     seed: int = 0
     real_pair_in_test: bool = True
     rig: RigSettings = dataclasses.field(default_factory=RigSettings)
+    max_depth: int = 3
 
     def __post_init__(self):
         for name in ("n_train", "n_val", "n_test"):
@@ -118,6 +121,7 @@ class DatasetPlan:
                 seq_seed = int(rng.integers(0, 2**31))
                 settings = SimulationSettings.from_preset(preset, duration_s=self.duration_s, projector=proj,
                                                           light=light, motion=motion, seed=seq_seed, rig=self.rig)
+                settings = settings.replace(sampling=SamplingSettings(max_depth=self.max_depth))
                 jobs.append((split, sequence_name(settings), {"settings": settings}))
                 n += 1
         if self.real_pair_in_test:
