@@ -23,6 +23,8 @@ PARALLEL_MIN_PIXELS = 20_000
 OBJ_KIND, OBJ_R, OBJ_POS, OBJ_SIZE, OBJ_BOUND, OBJ_HF, OBJ_HMIN, OBJ_HMAX, OBJ_TEX, OBJ_TEXSIZE = (
     0, 1, 10, 13, 16, 17, 18, 19, 20, 21)
 OBJ_COLUMNS = 23
+#: Pre-filtered texture levels: level l is blurred by σ = 2^l / 2 texels (level 0 sharp).
+TEX_LEVELS = 7
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -250,11 +252,17 @@ def _to_world(obj, k, nx, ny, nz):
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def _write_hit(yy, xx, obj, tex_atlas, t, uz, cx_w, cy_w, cz_w, dwx, dwy, dwz, k, nx, ny, nz, u, v,
+def _write_hit(yy, xx, obj, tex_atlas, fx, t, uz, cx_w, cy_w, cz_w, dwx, dwy, dwz, k, nx, ny, nz, u, v,
                out_z, out_X, out_n, out_albedo, out_id):
     wx, wy, wz = _to_world(obj, k, nx, ny, nz)
-    ti = int(obj[k, OBJ_TEX])
     ts = tex_atlas.shape[1]
+    # pixel footprint on the surface in texels picks the pre-filtered level (no texture aliasing)
+    cos = max(abs(wx * dwx + wy * dwy + wz * dwz), 0.25)
+    texels = t / (fx * cos) * ts / min(obj[k, OBJ_TEXSIZE], obj[k, OBJ_TEXSIZE + 1])
+    level = 0
+    if texels > 1.0:
+        level = min(int(math.log2(texels) + 0.5), TEX_LEVELS - 1)
+    ti = level * (tex_atlas.shape[0] // TEX_LEVELS) + int(obj[k, OBJ_TEX])
     out_id[yy, xx] = k
     out_albedo[yy, xx] = _bilinear_wrap(tex_atlas, ti, u / obj[k, OBJ_TEXSIZE] * ts, v / obj[k, OBJ_TEXSIZE + 1] * ts)
     out_z[yy, xx] = t * uz
@@ -339,7 +347,7 @@ def _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, ou
                 out_n[yy, xx, c] = 0.0
             out_n[yy, xx, 2] = 1.0
         else:
-            _write_hit(yy, xx, obj, tex_atlas, best_t, uz, cx_w, cy_w, cz_w, dwx, dwy, dwz, best_k, bnx, bny, bnz,
+            _write_hit(yy, xx, obj, tex_atlas, fx, best_t, uz, cx_w, cy_w, cz_w, dwx, dwy, dwz, best_k, bnx, bny, bnz,
                        bu, bv, out_z, out_X, out_n, out_albedo, out_id)
 
 

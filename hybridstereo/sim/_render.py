@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._kernels import (OBJ_BOUND, OBJ_COLUMNS, OBJ_HF, OBJ_HMAX, OBJ_HMIN, OBJ_KIND, OBJ_POS, OBJ_R, OBJ_SIZE,
-                       OBJ_TEX, OBJ_TEXSIZE, PARALLEL_MIN_PIXELS, cast_rays_kernel, cast_rays_kernel_serial,
+                       OBJ_TEX, OBJ_TEXSIZE, PARALLEL_MIN_PIXELS, TEX_LEVELS, cast_rays_kernel, cast_rays_kernel_serial,
                        shade_kernel, shade_kernel_serial)
 from ._projector import DotPattern, shadow_map_intrinsics
 from ._scene import Scene, rotation_matrix
@@ -104,7 +104,12 @@ class RaycastSource:
             if img.shape != (_TEX, _TEX):
                 img = resize(img, (_TEX, _TEX), order=1, anti_aliasing=False)
             tex.append(img.astype(np.float64))
-        self._tex_atlas = np.ascontiguousarray(np.stack(tex))
+        from scipy.ndimage import gaussian_filter
+
+        base = np.stack(tex)
+        levels = [base] + [np.stack([gaussian_filter(img, 0.5 * 2 ** lv, mode="wrap") for img in base])
+                           for lv in range(1, TEX_LEVELS)]
+        self._tex_atlas = np.ascontiguousarray(np.concatenate(levels))  # [level · n_textures + texture]
         hfs = [o.heights_m for o in objs if o.heights_m is not None]
         hshape = (max((h.shape[0] for h in hfs), default=2), max((h.shape[1] for h in hfs), default=2))
         atlas = np.zeros((max(len(hfs), 1),) + hshape)

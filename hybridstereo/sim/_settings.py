@@ -216,7 +216,7 @@ class SamplingSettings:
     discontinuity (occlusion edges, shadow boundaries) jump however finely time is sampled.
     """
 
-    block_us: int = 5000
+    block_us: int = 10_000
     max_log_step: float = 0.5
     max_depth: int = 5
     outlier_fraction: float = 1e-3

@@ -86,9 +86,9 @@ def test_dot_at_left_xy_appears_on_the_right_at_x_minus_d():
 
 
 def test_chunked_equals_unchunked_bit_for_bit(small_rig):
-    s = _settings("indoor", small_rig, duration_s=0.04, motion="fast")
+    s = _settings("indoor", small_rig, duration_s=0.06, motion="fast")
     whole = simulate_sequence(s)
-    for chunk_us in (5_000, 15_000):
+    for chunk_us in (10_000, 30_000):
         part = simulate_sequence(s, chunk_us=chunk_us)
         assert part.left.equals(whole.left) and part.right.equals(whole.right)
         np.testing.assert_array_equal(part.disparity, whole.disparity)
