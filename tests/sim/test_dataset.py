@@ -99,3 +99,13 @@ def test_real_stereo_pair_pattern_lands_consistently_in_both_views():
 
     assert corr(0) > 0.5 and corr(0) > max(corr(-3), corr(3)) + 0.2
     assert 1.0 < np.nanmin(r.disparity) and np.nanmax(r.disparity) < 60 * 160 / 741 + 1
+
+
+def test_dataset_puts_the_real_pair_in_test_only(tmp_path):
+    rig = RigSettings(width=64, height=48, focal_px=340.608 * 64 / 346)
+    plan = DatasetPlan(n_train=0, n_val=0, n_test=0, duration_s=0.05, real_pair_in_test=True, rig=rig)
+    (seq_dir,) = simulate_dataset(tmp_path, plan, workers=1, progress=False)
+    seq = open_sequence(seq_dir)
+    assert seq_dir.endswith("test/middlebury_motorcycle_active")
+    assert seq.meta["use"] == "test only" and seq.meta["preset"] == "middlebury_motorcycle"
+    assert seq.sensor_size == (64, 43) and np.isfinite(seq.disparity(0)).mean() > 0.5
