@@ -135,3 +135,40 @@ def test_arbiter_delays_then_drops_a_burst():
     assert dropped == n - 2001 and keep.sum() == 2001
     assert np.all(np.diff(out[keep]) > 0)
     assert abs(max_delay - 2e-3) < 1e-9 and delayed == 2000
+
+
+def _constant_steps(t_end, n=1, m=1.0):
+    edges = np.linspace(0.0, t_end, n + 1)
+    j = n
+    return {"g": np.zeros(j, dtype=np.int64), "fa": edges[:-1] / t_end, "fb": edges[1:] / t_end,
+            "ma": np.full(j, m), "mb": np.full(j, m), "aa": np.ones(j), "ab": np.ones(j),
+            "ta": edges[:-1], "tb": edges[1:]}
+
+
+def test_refractory_period_drops_crossings_but_the_level_follows():
+    settings = EventCameraSettings(photoreceptor=False, leak_hz=0.0, shot_noise_hz=0.0, refractory_us=100.0,
+                                   threshold_sigma=0.0)
+    A = np.full((2, 10), 0.5, dtype=np.float32)
+    P = np.full((2, 10), 0.5 * (math.exp(2.0) - 1), dtype=np.float32)   # a jump of 2 log units = 8 C
+    cam = EventCamera(settings, 10, seed=0, camera=0)
+    cam.initialise(A[0])
+    t, i, p = cam.pixel_events(A, P, _constant_steps(0.01))
+    assert np.all(np.bincount(i, minlength=10) == 1) and np.all(t == 0.0)   # all 7–8 crossings at once
+    t2, i2, _ = cam.pixel_events(A, P, _constant_steps(0.01))
+    assert t2.size == 0   # the memorised level followed the input: no late burst
+
+
+def test_leak_events_come_at_the_leak_rate():
+    settings = EventCameraSettings(leak_hz=2.0, shot_noise_hz=0.0, threshold_sigma=0.0)
+    n = 500
+    A = np.full((2, n), 1.0, dtype=np.float32)
+    P = np.zeros_like(A)
+    cam = EventCamera(settings, n, seed=4, camera=0)
+    cam.initialise(A[0])
+    for second in range(3):   # 3 s in 10 ms steps; after 2 s of settling the rate is the leak rate
+        steps = _constant_steps(1.0, 100, m=0.0)
+        steps["ta"] = steps["ta"] + second
+        steps["tb"] = steps["tb"] + second
+        t, i, p = cam.pixel_events(A, P, steps)
+    assert np.all(p == 1)
+    assert abs(t.size / n - settings.leak_hz) < 0.1

@@ -118,3 +118,20 @@ def test_aps_frames_expose_and_blur(small_rig):
     assert 20 < r.frames_left.mean() < 235 and r.frames_left.std() > 5
     low = simulate_sequence(s.replace(light="low"))
     assert low.frames_left.mean() < 0.2 * r.frames_left.mean()
+
+
+def test_aps_motion_blur_grows_with_exposure(small_rig):
+    from hybridstereo.sim import (APSSettings, Motion, RaycastSource, Scene, SceneObject, Texture,
+                                  make_dot_pattern)
+
+    wall = SceneObject("plane", (10.0, 10.0), (0.0, 0.0, 1.0), Texture.image_texture("brick", size_m=0.3),
+                       motion=Motion(velocity_mps=(1.0, 0.0, 0.0)))  # ≈ 79 px/s sideways
+
+    def sharpness(exposure_us):
+        s = _settings("static", small_rig, duration_s=0.05, projector=False,
+                      aps=APSSettings(rate_hz=20.0, exposure_us=exposure_us, read_noise_e=0.0, full_well=1e7))
+        src = RaycastSource(Scene((wall,)), small_rig, s.projector, make_dot_pattern(s.projector, 0))
+        frame = simulate_sequence(s, source=src).frames_left[0].astype(float)
+        return np.abs(np.diff(frame, axis=1)).mean()
+
+    assert sharpness(40_000.0) < 0.8 * sharpness(1_000.0)
