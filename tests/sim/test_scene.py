@@ -95,3 +95,12 @@ def test_dot_pattern_is_seeded_and_spans_the_field_of_view():
     assert math.isclose(2 * math.degrees(math.atan(a.image.shape[1] / 2 / a.fx)), 91.0, rel_tol=1e-3)
     assert math.isclose(2 * math.degrees(math.atan(a.image.shape[0] / 2 / a.fy)), 65.0, rel_tol=1e-3)
     assert 0.03 < (a.image > 0.5).mean() < 0.3
+
+
+def test_public_submodules_named_in_the_issue():
+    import hybridstereo.sim as sim
+    from hybridstereo.sim import camera, dataset, projector, render, scene
+
+    assert scene.build_scene is sim.build_scene and camera.EventCamera is sim.EventCamera
+    assert projector.square_edges is sim.square_edges and render.RaycastSource is sim.RaycastSource
+    assert dataset.simulate_dataset is sim.simulate_dataset
