@@ -67,7 +67,8 @@ def write_sequence(settings: SimulationSettings, seq_dir, *, chunk_us: int = DEF
             if progress is not None:
                 progress(sim.t_us * 1e-6)
         stats = sim.summary()
-        meta = simulation_meta(settings, source_name=getattr(source, "name", None))
+        meta = simulation_meta(settings, source_name=getattr(source, "name", None),
+                               scene=getattr(sim.source, "scene", None))
         meta["stats"] = {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in stats.items()}
         meta.update(extra_meta or {})
         writer.set_calibration(ideal_calibration(settings))

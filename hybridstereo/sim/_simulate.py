@@ -350,9 +350,19 @@ class Simulator:
         return st
 
 
-def simulation_meta(settings: SimulationSettings, *, source_name: str | None = None) -> dict:
-    """``meta.json`` content: seed, preset, light, motion, projector, camera and sampling settings."""
+def _motion_meta(motion) -> dict:
+    return {"velocity_mps": list(motion.velocity_mps), "angular_velocity_rps": list(motion.angular_velocity_rps),
+            "vibration_m": list(motion.vibration_m), "vibration_hz": motion.vibration_hz}
+
+
+def simulation_meta(settings: SimulationSettings, *, source_name: str | None = None, scene=None) -> dict:
+    """``meta.json`` content: seed, preset, light, motion and speeds, projector, camera and sampling settings."""
     pj = settings.projector
+    speeds = {}
+    if scene is not None:
+        speeds = {"camera_motion": _motion_meta(scene.camera_motion), "ambient": scene.ambient,
+                  "objects": [{"kind": o.kind, "position_m": list(o.position_m), **_motion_meta(o.motion)}
+                              for o in scene.objects]}
     return {
         "generator": "hybridstereo.sim",
         "preset": source_name or settings.preset,
@@ -364,6 +374,7 @@ def simulation_meta(settings: SimulationSettings, *, source_name: str | None = N
         "projector": "on" if pj.enabled else "off",
         "projector_frequency_hz": pj.f_mod_hz,
         "rectified": True,
+        "scene": speeds,
         "settings": settings.to_dict(),
     }
 
@@ -399,5 +410,6 @@ def simulate_sequence(settings: SimulationSettings, *, chunk_us: int | None = No
         left=left, right=right, label_times_us=cat("label_times_us", np.int64), disparity=cat("disparity", np.float32),
         depth_m=cat("depth_m", np.float32), frame_times_us=cat("frame_times_us", np.int64),
         frames_left=cat("frames_left", np.uint8), frames_right=cat("frames_right", np.uint8),
-        calibration=ideal_calibration(settings), meta=simulation_meta(settings, source_name=getattr(
-            source, "name", None)), stats=sim.summary())
+        calibration=ideal_calibration(settings), meta=simulation_meta(
+            settings, source_name=getattr(source, "name", None), scene=getattr(sim.source, "scene", None)),
+        stats=sim.summary())

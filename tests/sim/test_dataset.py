@@ -25,6 +25,9 @@ def test_written_sequence_reads_back_equal_to_the_in_memory_run(tmp_path, small_
     meta = json.loads((tmp_path / "seq" / "meta.json").read_text())
     assert meta["preset"] == "indoor" and meta["seed"] == 1 and meta["projector"] == "on"
     assert meta["light"] == "normal" and meta["projector_frequency_hz"] == 60.0
+    speeds = meta["scene"]["camera_motion"]["velocity_mps"]
+    assert abs(np.linalg.norm(speeds) - 0.06) < 1e-9   # "slow": the rig moves at 6 cm/s
+    assert any(any(o["velocity_mps"]) for o in meta["scene"]["objects"])
     assert stats["left_events"] == len(mem.left)
     assert (tmp_path / "seq" / "calibration" / "cam_to_cam.yaml").is_file()
 
