@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from .._errors import ShapeError
@@ -158,10 +157,11 @@ class CensusSettings:
 class CensusMatcher:
     """Census SGM matcher that keeps its buffers between calls (one image size at a time).
 
-    ``CensusMatcher(settings).compute(left, right)`` runs census → Hamming costs (fused
-    into the horizontal pass) → SGM over 4 or 8 paths (rows in parallel for the
-    horizontal paths, column blocks for the vertical ones) → WTA with uniqueness,
-    left-right check and sub-pixel refinement → speckle removal.
+    ``CensusMatcher(settings).compute(left, right)`` runs census → Hamming costs → SGM
+    over 4 or 8 paths → WTA with uniqueness, left-right check and sub-pixel
+    refinement → speckle removal. With 4 paths everything after the census is one
+    kernel (:func:`._kernels.sgm4_kernel`): a downward and an upward sweep, two
+    threads, costs computed on the fly, selection fused with the last path.
 
     Parameters
     ----------
@@ -175,11 +175,10 @@ class CensusMatcher:
             raise ClassicalError(f"settings: expected CensusSettings, found {type(settings).__name__}")
         self.settings = settings
         self._shape = None
-        self._blocks = 0
         self._p2 = settings.p2_table()
 
     def _buffers(self, shape: tuple[int, int]) -> None:
-        if self._shape == shape and self._blocks == self._wanted_blocks(shape):
+        if self._shape == shape:
             return
         h, w = shape
         d = self.settings.max_disp
@@ -188,35 +187,33 @@ class CensusMatcher:
         self._cost = np.empty((h, w, d), np.uint8)
         self._agg = np.empty((h, w, d), np.uint16)
         if self.settings.paths == 4:
-            self._paths = np.empty((2, w, d + 3), np.uint16)
+            self._paths = np.empty((2, 2, w, d + 3), np.uint16)
         else:
             self._paths = np.empty((2, 3, w, d + 3), np.uint16)
-        self._blocks = self._wanted_blocks(shape)
-        self._right_key = np.empty((self._blocks, h, w), np.uint32)
-        self._best_d = np.empty((h, w), np.int16)
+            self._right_key = np.empty((1, h, w), np.uint32)
+            self._best_d = np.empty((h, w), np.int16)
         self._labels = np.empty((h, w), np.int32)
         self._pending = np.empty(h * w, np.int32)
         self._members = np.empty(h * w, np.int32)
         self._shape = shape
 
-    def _wanted_blocks(self, shape) -> int:
-        """Column blocks of the vertical passes: one per Numba thread (4-path mode)."""
-        return max(1, min(numba.get_num_threads(), shape[1])) if self.settings.paths == 4 else 1
-
-    def _first_passes(self, left, right) -> None:
-        """Census of both views and every path except the last vertical one (4 paths) / all (8)."""
+    def _census(self, left, right) -> None:
         s = self.settings
         h, w = _window_shape(s.window)
         use_mean = s.reference == "mean"
         K.census_kernel(left, h, w, use_mean, self._codes_l)
         K.census_kernel(right, h, w, use_mean, self._codes_r)
+
+    def _sgm4(self, left, select: bool, disp, conf) -> None:
+        s = self.settings
+        K.sgm4_kernel(self._codes_l, self._codes_r, left, s.max_disp, s.n_bits, s.P1, self._p2, self._cost, self._agg,
+                      self._paths, select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, disp, conf)
+
+    def _sgm8(self, left) -> None:
+        s = self.settings
         K.horizontal_pass_kernel(self._codes_l, self._codes_r, left, s.max_disp, s.n_bits, s.P1, self._p2,
                                  self._cost, self._agg)
-        if s.paths == 4:
-            K.vertical_pass_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._blocks,
-                                   self._paths, 0)
-        else:
-            K.diagonal_pass_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._paths)
+        K.diagonal_pass_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._paths)
 
     def aggregate(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """Aggregated SGM costs of one uint8 pair (a view of the internal buffer).
@@ -226,13 +223,14 @@ class CensusMatcher:
         agg : ndarray, shape (H, W, D), uint16
             Overwritten by the next call; copy it to keep it.
         """
-        s = self.settings
         left, right = self._check_pair(left, right)
         self._buffers(left.shape)
-        self._first_passes(left, right)
-        if s.paths == 4:
-            K.vertical_pass_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._blocks,
-                                   self._paths, 1)
+        self._census(left, right)
+        if self.settings.paths == 4:
+            empty = np.empty((0, 0), np.float32)
+            self._sgm4(left, False, empty, empty)
+        else:
+            self._sgm8(left)
         return self._agg
 
     @staticmethod
@@ -269,22 +267,21 @@ class CensusMatcher:
         s = self.settings
         left, right = self._check_pair(left, right)
         self._buffers(left.shape)
-        self._first_passes(left, right)
+        self._census(left, right)
         h, w = left.shape
         disp = np.empty((h, w), np.float32)
         conf = np.empty((h, w), np.float32)
-        if s.paths == 4:  # the last path is fused with the selection
-            K.vertical_select_kernel(left, s.max_disp, s.P1, self._p2, self._cost, self._agg, self._blocks,
-                                     self._paths, s.uniqueness, s.subpixel, disp, conf, self._best_d,
-                                     self._right_key)
+        if s.paths == 4:  # selection, left-right and texture checks fused with the last sweep
+            self._sgm4(left, True, disp, conf)
         else:
+            self._sgm8(left)
             K.select_kernel(self._agg, s.uniqueness, s.subpixel, disp, conf, self._best_d, self._right_key)
-        if s.lr_max_diff >= 0:
-            K.lr_check_kernel(disp, conf, self._best_d, self._right_key, s.lr_max_diff)
-        if s.min_texture_bits > 0:
-            flat = np.bitwise_count(self._codes_l) < s.min_texture_bits
-            disp[flat] = np.nan
-            conf[flat] = 0.0
+            if s.lr_max_diff >= 0:
+                K.lr_check_kernel(disp, conf, self._best_d, self._right_key, s.lr_max_diff)
+            if s.min_texture_bits > 0:
+                flat = np.bitwise_count(self._codes_l) < s.min_texture_bits
+                disp[flat] = np.nan
+                conf[flat] = 0.0
         if s.speckle_window > 0:
             K.speckle_kernel(disp, s.speckle_window, np.float32(s.speckle_range), self._labels, self._pending,
                              self._members)

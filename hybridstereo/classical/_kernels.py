@@ -214,50 +214,53 @@ def horizontal_pass_kernel(cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg):
             prev, cur = cur, prev
 
 
-@nb.njit(parallel=True, cache=True)
-def vertical_pass_kernel(img, n_disp, p1, p2_lut, cost, agg, n_blocks, bufs, direction):
-    """Top→down (``direction=0``) or bottom→up (1) path added to ``agg``.
-
-    Column blocks run in parallel; ``bufs`` is uint16 ``[2, W, D + 3]`` (previous and
-    current path costs per column).
-    """
-    h, w = img.shape
-    bw = (w + n_blocks - 1) // n_blocks
-    for b in nb.prange(n_blocks):
-        x0 = b * bw
-        x1 = min(w, x0 + bw)
-        prev = bufs[0]
-        cur = bufs[1]
-        for x in range(x0, x1):
-            _reset_path(prev[x], n_disp)
-            _reset_path(cur[x], n_disp)
-        for i in range(h):
-            # unsigned indices: LLVM then drops negative-index wraparound and vectorises
-            y = np.uint64(i if direction == 0 else h - 1 - i)
-            yp = np.uint64(i - 1 if direction == 0 else h - i)
-            for xs in range(x0, x1):
-                x = np.uint64(xs)
-                p2 = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                _path_step_add(cost[y, x], prev[x], cur[x], agg[y, x], p1, p2, n_disp)
-            prev, cur = cur, prev
+@nb.njit(cache=True, inline="always")
+def _path_step_sum(cost, prev, cur, src, dst, p1, p2, n_disp):
+    """Like the path step, but ``dst[d] = src[d] + new path cost`` (``dst`` may be ``src``)."""
+    minprev = prev[n_disp + 2]
+    q1 = np.uint16(p1)
+    base = np.uint16(minprev + np.uint16(p2))
+    mn = np.uint16(0x7FFF)
+    for d in range(n_disp):
+        m = min(min(prev[d + 1], np.uint16(prev[d] + q1)), min(np.uint16(prev[d + 2] + q1), base))
+        v = np.uint16(np.uint16(m - minprev) + np.uint16(cost[d]))
+        cur[d + 1] = v
+        dst[d] = np.uint16(src[d] + v)
+        mn = min(mn, v)
+    cur[n_disp + 2] = mn
 
 
 @nb.njit(cache=True, inline="always")
-def _select_pixel(fin, dm, uniqueness, subpixel):
-    """WTA on the final costs ``fin[0:dm]``: (d or -1 if rejected, sub-pixel d, margin).
+def _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, cost):
+    """Hamming costs of row y into ``cost[W, D]`` (uint8), vectorised over d.
 
-    The winner is the smallest d of minimum cost; the margin ``1 - best/second`` uses
-    the second best outside d ± 1 (1 when no such d exists, 0 when second is 0).
+    ``rev`` (uint64 ``[W]`` scratch) holds the right codes of the row reversed, so that
+    ``cr[y, x - d] = rev[W - 1 - x + d]`` is read forwards in d.
     """
-    best = np.uint16(0xFFFF)
-    for d in range(dm):
-        best = min(best, fin[d])
-    bd = dm
-    for d in range(dm):
-        bd = min(bd, d if fin[d] == best else dm)
-    second = np.uint16(0xFFFF)
-    for d in range(dm):
-        second = min(second, fin[d] if (d < bd - 1 or d > bd + 1) else np.uint16(0xFFFF))
+    w = cl.shape[1]
+    crow = cr[y]
+    for j in range(w):
+        rev[j] = crow[w - 1 - j]
+    lrow = cl[y]
+    for xs in range(w):
+        c0 = lrow[xs]
+        dmax = min(n_disp, xs + 1)
+        src = rev[w - 1 - xs:w - 1 - xs + dmax]
+        row = cost[xs]
+        for d in range(dmax):
+            row[d] = np.uint8(_popcount64(c0 ^ src[d]))
+        for d in range(dmax, n_disp):
+            row[d] = np.uint8(n_bits)
+
+
+@nb.njit(cache=True, inline="always")
+def _refine(fin, dm, bd, best, uniqueness, subpixel):
+    """Margin test and sub-pixel value of the winner ``bd`` (cost ``best``) of ``fin[0:dm]``."""
+    second = np.uint16(0xFFFF)  # best outside bd ± 1: two plain (vectorised) min reductions
+    for d in range(max(bd - 1, 0)):
+        second = min(second, fin[d])
+    for d in range(bd + 2, dm):
+        second = min(second, fin[d])
     if bd < 2 and bd + 2 >= dm:
         margin = 1.0
     elif second == 0:
@@ -278,6 +281,22 @@ def _select_pixel(fin, dm, uniqueness, subpixel):
 
 
 @nb.njit(cache=True, inline="always")
+def _select_pixel(fin, dm, uniqueness, subpixel):
+    """WTA on the final costs ``fin[0:dm]``: (d or -1 if rejected, sub-pixel d, margin).
+
+    The winner is the smallest d of minimum cost; the margin ``1 - best/second`` uses
+    the second best outside d ± 1 (1 when no such d exists, 0 when second is 0).
+    """
+    best = np.uint16(0xFFFF)
+    for d in range(dm):
+        best = min(best, fin[d])
+    bd = dm
+    for d in range(dm):
+        bd = min(bd, d if fin[d] == best else dm)
+    return _refine(fin, dm, np.int64(bd), best, uniqueness, subpixel)
+
+
+@nb.njit(cache=True, inline="always")
 def _right_keys(fin, dm, xs, rkey):
     """Fold the costs of left pixel xs into the right view's WTA keys ``cost << 8 | d``."""
     for d in range(dm):
@@ -285,46 +304,178 @@ def _right_keys(fin, dm, xs, rkey):
         rkey[xr] = min(rkey[xr], (np.uint32(fin[d]) << np.uint32(8)) | np.uint32(d))
 
 
-@nb.njit(parallel=True, cache=True)
-def vertical_select_kernel(img, n_disp, p1, p2_lut, cost, agg, n_blocks, bufs, uniqueness, subpixel,
-                           disp, conf, best_d, right_key):
-    """Bottom→up path fused with the selection: the final costs never go back to memory.
+@nb.njit(cache=True, inline="always")
+def _wta_keys(f, dm, d_u32, rkey, base):
+    """Smallest key ``cost << 8 | d`` of ``f[0:dm]``; lowers the right view's keys ``rkey[base + d]``."""
+    kmin = np.uint32(0xFFFFFFFF)
+    for d in range(dm):
+        du = np.uint64(d)
+        k = (np.uint32(f[du]) << np.uint32(8)) | np.uint32(d)
+        kmin = min(kmin, k)
+        rkey[base + du] = min(rkey[base + du], k)
+    return kmin
 
-    Writes the tentative ``disp``/``conf`` (uniqueness and sub-pixel applied), the
-    integer winner ``best_d`` (int16, -1 = rejected) and, per column block b, the
-    right view's WTA keys ``right_key[b]`` (uint32 ``[n_blocks, H, W]``) for the
-    left-right check of :func:`lr_check_kernel`.
+
+@nb.njit(cache=True)
+def _finish_row(fin, kmins, codes, uniqueness, subpixel, lr_max_diff, min_bits, rkey, best_d, disp, conf):
+    """Selection of one row from its final costs ``fin[W, D]`` and WTA keys.
+
+    ``kmins[x]`` is the smallest key ``cost << 8 | d`` of pixel x (one min gives the
+    cost and the smallest d of the winner); ``rkey[W - 1 - xr]`` the smallest key of
+    the right view's pixel xr (stored reversed, so each left pixel lowers a contiguous
+    run). Applies uniqueness and sub-pixel, then the left-right check and the texture
+    check on the left codes.
+    """
+    w, n_disp = fin.shape
+    for xs in range(w):
+        kmin = kmins[xs]
+        bd, value, margin = _refine(fin[xs], min(n_disp, xs + 1), np.int64(kmin & np.uint32(0xFF)),
+                                    np.uint16(kmin >> np.uint32(8)), uniqueness, subpixel)
+        best_d[xs] = bd
+        disp[xs] = value
+        conf[xs] = margin
+    for xs in range(w):
+        bd = best_d[xs]
+        flat = _popcount64(codes[xs]) < np.uint64(min_bits)
+        lr_bad = False
+        if bd >= 0 and lr_max_diff >= 0:
+            rd = np.int64(rkey[w - 1 - (xs - bd)] & np.uint32(0xFF))
+            lr_bad = abs(rd - bd) > lr_max_diff
+        if flat or lr_bad:
+            disp[xs] = np.nan
+            conf[xs] = 0.0
+
+
+@nb.njit(cache=True)
+def _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg, state):
+    """First half-sweep: rows top→middle (``part`` 0) or bottom→middle (1).
+
+    Each group of ``_ROWS`` rows gets its costs and both horizontal paths (the rows
+    advance together so that the independent recurrences overlap), then the vertical
+    path of this part; ``cost`` (uint8 ``[H, W, D]``) receives the costs and ``agg``
+    the sum of the three paths.
     """
     h, w = img.shape
-    bw = (w + n_blocks - 1) // n_blocks
-    for b in nb.prange(n_blocks):
-        x0 = b * bw
-        x1 = min(w, x0 + bw)
-        rk = right_key[b]
-        rk[:, :] = np.uint32(0xFFFFFFFF)
-        prev = bufs[0]
-        cur = bufs[1]
-        fin = np.empty(n_disp, np.uint16)
-        for x in range(x0, x1):
-            _reset_path(prev[x], n_disp)
-            _reset_path(cur[x], n_disp)
-        for i in range(h):
-            y = np.uint64(h - 1 - i)
-            yp = np.uint64(h - i)
-            for xs in range(x0, x1):
+    half = (h + 1) // 2
+    n_rows = half if part == 0 else h - half
+    step = 1 if part == 0 else -1
+    y_first = 0 if part == 0 else h - 1
+    rev = np.empty(w, np.uint64)
+    crow = np.empty((_ROWS, w, n_disp), np.uint8)  # local: LLVM then knows it aliases nothing
+    hsum = np.empty((_ROWS, w, n_disp), np.uint16)
+    prev = np.empty((_ROWS, n_disp + 3), np.uint16)
+    cur = np.empty((_ROWS, n_disp + 3), np.uint16)
+    vs = state[part]
+    for x in range(w):
+        _reset_path(vs[0, x], n_disp)
+        _reset_path(vs[1, x], n_disp)
+    for i0 in range(0, n_rows, _ROWS):
+        rows = min(_ROWS, n_rows - i0)
+        for r in range(rows):
+            y = y_first + step * (i0 + r)
+            _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, crow[r])
+            cost[y] = crow[r]
+            _reset_path(prev[r], n_disp)
+            _reset_path(cur[r], n_disp)
+        for xs in range(w):
+            x = np.uint64(xs)
+            for r in range(rows):
+                y = np.uint64(y_first + step * (i0 + r))
+                p2 = p2_lut[0] if xs == 0 else _p2_at(img, y, x, y, np.uint64(xs - 1), p2_lut)
+                _path_step_set(crow[r, x], prev[r], cur[r], hsum[r, x], p1, p2, n_disp)
+            prev, cur = cur, prev
+        for r in range(rows):
+            _reset_path(prev[r], n_disp)
+        for j in range(w):
+            xs = w - 1 - j
+            x = np.uint64(xs)
+            for r in range(rows):
+                y = np.uint64(y_first + step * (i0 + r))
+                p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
+                _path_step_add(crow[r, x], prev[r], cur[r], hsum[r, x], p1, p2, n_disp)
+            prev, cur = cur, prev
+        for r in range(rows):
+            i = i0 + r
+            y = np.uint64(y_first + step * i)
+            yp = np.uint64(y_first + step * (i - 1))
+            vp = vs[i % 2]
+            vc = vs[1 - i % 2]
+            for xs in range(w):
                 x = np.uint64(xs)
                 p2 = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                acc = agg[y, x]
-                for d in range(n_disp):
-                    fin[d] = acc[d]
-                _path_step_add(cost[y, x], prev[x], cur[x], fin, p1, p2, n_disp)
-                dm = min(n_disp, xs + 1)
-                bd, value, margin = _select_pixel(fin, dm, uniqueness, subpixel)
-                best_d[y, x] = bd
-                disp[y, x] = value
-                conf[y, x] = margin
-                _right_keys(fin, dm, xs, rk[y])
-            prev, cur = cur, prev
+                _path_step_sum(crow[r, x], vp[x], vc[x], hsum[r, x], agg[y, x], p1, p2, n_disp)
+
+
+@nb.njit(cache=True)
+def _sgm4_second(part, cl, img, n_disp, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
+                 lr_max_diff, min_bits, disp, conf):
+    """Second half-sweep: the vertical path of ``part`` goes on over the other half.
+
+    Row by row, the final costs (the three stored paths plus this one) go to a row
+    buffer, folded into WTA keys as they are made, and are selected at once
+    (``select``), or are written back into ``agg``.
+    """
+    h, w = img.shape
+    half = (h + 1) // 2
+    i_start = half if part == 0 else h - half  # steps this path has taken
+    n_rows = h - half if part == 0 else half
+    step = 1 if part == 0 else -1
+    y_first = 0 if part == 0 else h - 1
+    crow = np.empty((w, n_disp), np.uint8)
+    fin = np.empty((w, n_disp), np.uint16)
+    rkey = np.empty(w, np.uint32)
+    kmins = np.empty(w, np.uint32)
+    best_d = np.empty(w, np.int64)
+    d_u32 = np.arange(n_disp).astype(np.uint32)  # d as a loaded vector, not a 64-bit induction variable
+    vs = state[part]
+    for k in range(n_rows):
+        i = i_start + k
+        y = y_first + step * i
+        yu = np.uint64(y)
+        yp = np.uint64(y - step)
+        crow[:, :] = cost[y]
+        vp = vs[i % 2]
+        vc = vs[1 - i % 2]
+        if select:
+            for j in range(w):
+                rkey[j] = np.uint32(0xFFFFFFFF)
+            for xs in range(w):
+                x = np.uint64(xs)
+                p2 = _p2_at(img, yu, x, yp, x, p2_lut)
+                base = np.uint64(w - 1 - xs)
+                _path_step_sum(crow[x], vp[x], vc[x], agg[yu, x], fin[x], p1, p2, n_disp)
+                kmins[xs] = _wta_keys(fin[x], min(n_disp, xs + 1), d_u32, rkey, base)
+            _finish_row(fin, kmins, cl[y], uniqueness, subpixel, lr_max_diff, min_bits, rkey, best_d, disp[y],
+                        conf[y])
+        else:
+            for xs in range(w):
+                x = np.uint64(xs)
+                p2 = _p2_at(img, yu, x, yp, x, p2_lut)
+                _path_step_sum(crow[x], vp[x], vc[x], agg[yu, x], agg[yu, x], p1, p2, n_disp)
+
+
+@nb.njit(parallel=True, cache=True)
+def sgm4_kernel(cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
+                lr_max_diff, min_bits, disp, conf):
+    """Costs, the 4-path SGM and (``select``) the selection, in two parallel regions of two parts.
+
+    Part 0 sweeps down from the top row, part 1 up from the bottom row. First each
+    computes, for its half of the rows, the costs (stored in ``cost``, uint8
+    ``[H, W, D]``), both horizontal paths and its vertical path, and stores their sum
+    in ``agg`` (uint16 ``[H, W, D]``). Then each
+    carries its vertical path on through the other half, where the sum of the first
+    part is waiting, and so holds the final costs of every row there: they are
+    selected at once (``disp``/``conf`` ``[H, W]`` float32; uniqueness, sub-pixel,
+    left-right check with ``lr_max_diff`` (-1: off), texture check with ``min_bits``
+    (0: off)) or, without ``select``, written back into ``agg``. ``state`` is uint16
+    ``[2, 2, W, D + 3]``: previous/current vertical path costs of each part. The two
+    parts have equal work, so two threads split it evenly.
+    """
+    for part in nb.prange(2):
+        _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg, state)
+    for part in nb.prange(2):
+        _sgm4_second(part, cl, img, n_disp, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel, lr_max_diff,
+                     min_bits, disp, conf)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -379,7 +530,7 @@ def diagonal_pass_kernel(img, n_disp, p1, p2_lut, cost, agg, bufs):
 # ----------------------------------------------------------------------------- selection
 @nb.njit(parallel=True, cache=True)
 def select_kernel(agg, uniqueness, subpixel, disp, conf, best_d, right_key):
-    """Selection on a stored aggregate ``agg[H, W, D]`` (8-path mode); see :func:`vertical_select_kernel`.
+    """Selection on a stored aggregate ``agg[H, W, D]`` (8-path mode); see :func:`sgm4_kernel`.
 
     ``right_key`` is uint32 ``[1, H, W]``.
     """
