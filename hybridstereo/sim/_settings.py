@@ -111,7 +111,7 @@ class ProjectorSettings:
     """
 
     enabled: bool = True
-    power: float = 1.5
+    power: float = 6.0
     fov_deg: tuple[float, float] = (91.0, 65.0)
     n_dots: int = 5000
     dot_sigma_deg: float = 0.12
