@@ -275,9 +275,15 @@ def _write_hit(yy, xx, obj, tex_atlas, fx, t, uz, cx_w, cy_w, cz_w, dwx, dwy, dw
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id):
-    """One image row: analytic primitives first, then heightfields limited by the nearest hit so far."""
+def _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, rays, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo,
+              out_id):
+    """One image row: analytic primitives first, then heightfields limited by the nearest hit so far.
+
+    ``rays`` (H, W, 2) holds each pixel's normalised direction (X/Z, Y/Z) (a distorted lens);
+    an empty (0, 0, 2) array means the pinhole ``((x − cx)/fx, (y − cy)/fy)``.
+    """
     w = out_z.shape[1]
+    use_rays = rays.shape[0] > 0
     cx_w = c_w[0]
     cy_w = c_w[1]
     cz_w = c_w[2]
@@ -287,8 +293,12 @@ def _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, ou
         if obj[k, OBJ_KIND] == 3.0:
             has_hf = True
     for xx in range(w):
-        ux = (xx - cx) / fx
-        uy = (yy - cy) / fy
+        if use_rays:
+            ux = rays[yy, xx, 0]
+            uy = rays[yy, xx, 1]
+        else:
+            ux = (xx - cx) / fx
+            uy = (yy - cy) / fy
         nrm = math.sqrt(ux * ux + uy * uy + 1.0)
         ux /= nrm
         uy /= nrm
@@ -352,23 +362,27 @@ def _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, ou
 
 
 @nb.njit(cache=True, error_model="numpy", parallel=True)
-def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id):
+def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, rays, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo,
+                     out_id):
     """Cast one ray a pixel of a pinhole camera (pose R_cw: camera → world, centre c_w).
 
-    ``obj`` is the packed object table (columns ``OBJ_*``; R is world → local). Fills ``out_z``
+    ``rays`` is an empty (0, 0, 2) float64 array for the pinhole, or each pixel's normalised
+    undistorted direction (X/Z, Y/Z), shape (H, W, 2), for a distorted lens. ``obj`` is the packed object table (columns ``OBJ_*``; R is world → local). Fills ``out_z``
     (depth along the optical axis, inf when nothing is hit), ``out_X`` / ``out_n`` (world hit
     point and unit normal, [H, W, 3]), ``out_albedo`` and ``out_id`` (object index, -1).
     """
     for yy in nb.prange(out_z.shape[0]):
-        _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id)
+        _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, rays, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo,
+                  out_id)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def cast_rays_kernel_serial(R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo,
-                            out_id):
+def cast_rays_kernel_serial(R_cw, c_w, fx, fy, cx, cy, rays, obj, hf_atlas, tex_atlas, out_z, out_X, out_n,
+                            out_albedo, out_id):
     """Single-threaded twin of :func:`cast_rays_kernel` (no thread start-up: for small inputs)."""
     for yy in range(out_z.shape[0]):
-        _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo, out_id)
+        _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, rays, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo,
+                  out_id)
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")

@@ -81,6 +81,10 @@ def disparity_from_depths(depth_left_m: np.ndarray, depth_right_m: np.ndarray, *
 class RaycastSource:
     """Renders a :class:`Scene` from the rig at any time (the simulator's view source).
 
+    With a distorted rig (:attr:`RigSettings.is_distorted`) every raw pixel casts the ray of its
+    undistorted direction (precomputed once per camera), so :meth:`sample` is in raw sensor
+    coordinates, while :meth:`ground_truth` renders the undistorted pinhole (rectified) views.
+
     Parameters
     ----------
     scene : Scene
@@ -145,6 +149,13 @@ class RaycastSource:
         self._shadow_intr = shadow_map_intrinsics(projector, rig.focal_px)
         self.is_static = scene.is_static
         self.n_renders = 0
+        from ._lens import pixel_rays
+
+        pinhole = np.zeros((0, 0, 2))
+        self._rays = [pixel_rays(rig.width, rig.height, rig.focal_px, rig.distortion(cam))
+                      if any(rig.distortion(cam)) else pinhole for cam in (0, 1)]
+        self._pinhole_rays = pinhole
+        self._gt_cache = None  # static scene with a distorted rig: the rectified depths of the one pose
 
     # ------------------------------------------------------------------ geometry at time t
     def _object_arrays(self, t_s: float) -> np.ndarray:
@@ -156,15 +167,16 @@ class RaycastSource:
             table[i, OBJ_POS:OBJ_POS + 3] = p
         return table
 
-    def _cast(self, R_cw, c_w, fx, fy, cx, cy, width, height, table):
+    def _cast(self, R_cw, c_w, fx, fy, cx, cy, width, height, table, rays=None):
         z = np.empty((height, width))
         X = np.empty((height, width, 3))
         n = np.empty((height, width, 3))
         alb = np.empty((height, width))
         oid = np.empty((height, width), dtype=np.int64)
         kernel = cast_rays_kernel if width * height >= PARALLEL_MIN_PIXELS else cast_rays_kernel_serial
-        kernel(np.ascontiguousarray(R_cw), np.ascontiguousarray(c_w, dtype=np.float64), float(fx),
-                         float(fy), float(cx), float(cy), table, self._hf_atlas, self._tex_atlas, z, X, n, alb, oid)
+        kernel(np.ascontiguousarray(R_cw), np.ascontiguousarray(c_w, dtype=np.float64), float(fx), float(fy),
+               float(cx), float(cy), self._pinhole_rays if rays is None else rays, table, self._hf_atlas,
+               self._tex_atlas, z, X, n, alb, oid)
         return z, X, n, alb, oid
 
     def sample(self, t_s: float) -> ViewSample:
@@ -189,7 +201,8 @@ class RaycastSource:
         pat = self.pattern
         for cam in range(2):
             c_cam = c_w + R_wc @ np.array([cam * rig.baseline_m, 0.0, 0.0])
-            z, X, n, alb, oid = self._cast(R_wc, c_cam, rig.focal_px, rig.focal_px, rig.cx, rig.cy, w, h, arrays)
+            z, X, n, alb, oid = self._cast(R_wc, c_cam, rig.focal_px, rig.focal_px, rig.cx, rig.cy, w, h, arrays,
+                                           self._rays[cam])
             A = np.empty((h, w))
             Pr = np.empty((h, w))
             shade = shade_kernel if w * h >= PARALLEL_MIN_PIXELS else shade_kernel_serial
@@ -202,9 +215,34 @@ class RaycastSource:
             depth[cam] = np.where(oid >= 0, z, np.nan)
         return ViewSample(amb, proj, oids, depth)
 
+    def _rectified_depths(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Depths of the undistorted pinhole (rectified) left and right views at ``t_s``, NaN where nothing is hit."""
+        rig = self.rig
+        arrays = self._object_arrays(t_s)
+        R_wc, c_w = self.scene.rig_pose(t_s)
+        out = []
+        for cam in range(2):
+            c_cam = c_w + R_wc @ np.array([cam * rig.baseline_m, 0.0, 0.0])
+            z, _, _, _, oid = self._cast(R_wc, c_cam, rig.focal_px, rig.focal_px, rig.cx, rig.cy, rig.width,
+                                         rig.height, arrays)
+            out.append(np.where(oid >= 0, z, np.nan).astype(np.float32))
+        return out[0], out[1]
+
     def ground_truth(self, t_s: float, sample: ViewSample | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(left depth_m, left disparity) at ``t_s``, each float32 [H, W] with NaN invalid."""
-        s = sample if sample is not None else self.sample(t_s)
-        d = disparity_from_depths(s.depth_m[0], s.depth_m[1], focal_px=self.rig.focal_px,
-                                  baseline_m=self.rig.baseline_m)
-        return s.depth_m[0].copy(), d
+        """(left depth_m, left disparity) at ``t_s``, each float32 [H, W] with NaN invalid.
+
+        Always in the rectified frame (the undistorted pinhole cameras); with a distorted rig
+        this casts its own rays and ``sample`` (raw coordinates) is not used.
+        """
+        if self.rig.is_distorted:
+            if self.is_static and self._gt_cache is not None:
+                zl, zr = self._gt_cache
+            else:
+                zl, zr = self._rectified_depths(t_s)
+                if self.is_static:
+                    self._gt_cache = (zl, zr)
+        else:
+            s = sample if sample is not None else self.sample(t_s)
+            zl, zr = s.depth_m[0], s.depth_m[1]
+        d = disparity_from_depths(zl, zr, focal_px=self.rig.focal_px, baseline_m=self.rig.baseline_m)
+        return zl.copy(), d

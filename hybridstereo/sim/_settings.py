@@ -46,22 +46,39 @@ def _triple(name: str, value) -> tuple[float, float, float]:
 
 @dataclass(frozen=True)
 class RigSettings:
-    """Two rectified pinhole cameras; the right one sits ``baseline_m`` along the left camera's +x.
+    """Two parallel pinhole cameras, optionally with lens distortion; the right one sits ``baseline_m``
+    along the left camera's +x.
+
+    Without distortion (the default) the rig is rectified: events, frames and labels share one
+    pixel grid. With distortion, events, APS frames and every per-pixel quantity are in each
+    camera's raw (distorted) sensor coordinates, as a real camera gives them, while the ground
+    truth (disparity, depth) stays in the rectified frame, i.e. the undistorted pinhole cameras
+    with the same ``focal_px`` and principal point; the recorded calibration
+    (:func:`~hybridstereo.sim.ideal_calibration`) carries the coefficients, so
+    :class:`~hybridstereo.geometry.StereoRectifier` maps raw events onto that frame.
 
     Parameters
     ----------
     width, height : int
         Sensor size in pixels (DAVIS346: 346 × 260).
     focal_px : float
-        Focal length of both (rectified) cameras in pixels; principal point at the centre.
+        Focal length of both cameras in pixels; principal point at the centre.
     baseline_m : float
         Distance between the optical centres (m).
+    distortion_left, distortion_right : tuple of float, optional
+        OpenCV radial-tangential coefficients ``(k1, k2, p1, p2[, k3])`` of each lens (normalised
+        image coordinates; stored as five values, k3 = 0 when four are given). ``None``
+        (default) or all zeros: an ideal pinhole, bit-identical to a rig without the field.
+        The distortion must be one-to-one over the sensor (e.g. ``k1 = -0.3, k2 = 0.1``, a
+        fairly strong barrel lens, is fine; ``k1 = -2`` folds the image and is refused).
     """
 
     width: int = 346
     height: int = 260
     focal_px: float = 340.608
     baseline_m: float = 0.059428
+    distortion_left: tuple[float, ...] | None = None
+    distortion_right: tuple[float, ...] | None = None
 
     def __post_init__(self):
         for name in ("width", "height"):
@@ -70,6 +87,22 @@ class RigSettings:
                 raise SimulationError(f"RigSettings.{name} must be an integer in [2, 4096], got {v!r}")
         _positive("RigSettings.focal_px", self.focal_px)
         _positive("RigSettings.baseline_m", self.baseline_m)
+        from ._lens import check_distortion
+
+        for name in ("distortion_left", "distortion_right"):
+            object.__setattr__(self, name, check_distortion(
+                f"RigSettings.{name}", getattr(self, name), width=self.width, height=self.height,
+                focal_px=float(self.focal_px)))
+
+    def distortion(self, camera: int) -> tuple[float, float, float, float, float]:
+        """Radtan ``(k1, k2, p1, p2, k3)`` of camera 0 (left) or 1 (right); zeros for an ideal lens."""
+        coeffs = (self.distortion_left, self.distortion_right)[camera]
+        return coeffs if coeffs is not None else (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def is_distorted(self) -> bool:
+        """True when either lens has a non-zero distortion coefficient (the events are then raw)."""
+        return any(self.distortion(0)) or any(self.distortion(1))
 
     @property
     def cx(self) -> float:

@@ -28,7 +28,8 @@ class SimulationChunk:
     left, right : EventStream
     label_times_us : ndarray, shape (N,), int64
     disparity : ndarray, shape (N, H, W), float32
-        Left-view ground truth, NaN invalid.
+        Left-view ground truth, NaN invalid; in the rectified frame (with a distorted rig the
+        events are raw: rectify them with the calibration to compare).
     depth_m : ndarray, shape (N, H, W), float32
     frame_times_us : ndarray, shape (F,), int64
         End of each APS exposure.
@@ -83,11 +84,23 @@ def _max_log_step(a: ViewSample, b: ViewSample, eps: float, outlier_fraction: fl
 
 
 def ideal_calibration(settings: SimulationSettings):
-    """The :class:`~hybridstereo.geometry.StereoCalibration` of the simulated (ideal, rectified) rig."""
+    """The :class:`~hybridstereo.geometry.StereoCalibration` of the simulated rig.
+
+    Without lens distortion: the ideal rectified rig. With distortion: the same intrinsics and
+    extrinsics with each camera's radtan coefficients ``(k1, k2, p1, p2, k3)``, and the stored
+    rectification R1 = R2 = I, P1 = [K | 0], P2 = [K | −f·B], so that rectifying the raw events
+    (:class:`~hybridstereo.geometry.StereoRectifier`) lands them on the frame of the ground truth.
+    """
     from ..geometry import StereoCalibration
 
     rig = settings.rig
-    return StereoCalibration.ideal(rig.width, rig.height, focal_px=rig.focal_px, baseline_m=rig.baseline_m)
+    ideal = StereoCalibration.ideal(rig.width, rig.height, focal_px=rig.focal_px, baseline_m=rig.baseline_m)
+    if not rig.is_distorted:
+        return ideal
+    return StereoCalibration(
+        K_left=ideal.K_left, dist_left=np.array(rig.distortion(0)), K_right=ideal.K_right,
+        dist_right=np.array(rig.distortion(1)), R=ideal.R, T=ideal.T, width=rig.width, height=rig.height,
+        distortion_model="radtan", R1=ideal.R1, R2=ideal.R2, P1=ideal.P1, P2=ideal.P2, Q=ideal.Q)
 
 
 class Simulator:
@@ -373,7 +386,7 @@ def simulation_meta(settings: SimulationSettings, *, source_name: str | None = N
         "label_rate_hz": settings.label_rate_hz,
         "projector": "on" if pj.enabled else "off",
         "projector_frequency_hz": pj.f_mod_hz,
-        "rectified": True,
+        "rectified": not settings.rig.is_distorted,
         "scene": speeds,
         "settings": settings.to_dict(),
     }

@@ -44,6 +44,10 @@ def motorcycle_settings(*, duration_s: float = 1.0, seed: int = 0, width: int = 
 class StereoPairSource:
     """View source built from a rectified pair and its left disparity (see module docstring).
 
+    With a distorted rig (:attr:`RigSettings.is_distorted`) the views are resampled through
+    each lens (raw pixel → its undistorted position in the rectified image, bilinear, border
+    clamped); the ground truth stays in the rectified frame.
+
     Parameters
     ----------
     left, right : ndarray, shape (H0, W0) or (H0, W0, 3)
@@ -159,6 +163,32 @@ class StereoPairSource:
         self.shift_px, self.shift_hz = float(shift_px), float(shift_hz)
         self.is_static = self.shift_px == 0.0
         self.n_renders = 0
+        # a distorted rig sees the rectified views through its lenses: each raw pixel samples the
+        # rectified image at its undistorted position (clamped at the border)
+        self._raw_coords = None
+        if rig.is_distorted:
+            from ._lens import pixel_rays
+
+            self._raw_coords = []
+            for cam in (0, 1):
+                rays = pixel_rays(w, h, f, rig.distortion(cam))
+                self._raw_coords.append((rays[..., 1] * f + rig.cy, rays[..., 0] * f + rig.cx))
+            self._rect_ambient, self._rect_projector = self._ambient, self._projector
+            self._ambient, self._projector = self._to_raw(0.0)
+            self._depth2 = np.stack([self._lens_view(self._depth, 0, 0.0, order=0, mode="constant", cval=np.nan),
+                                     self._depth2[1]])
+
+    def _lens_view(self, img: np.ndarray, cam: int, dx: float, **kw) -> np.ndarray:
+        """``img`` (rectified frame, shifted right by ``dx`` px) as raw camera ``cam`` sees it."""
+        from scipy.ndimage import map_coordinates
+
+        yr, xr = self._raw_coords[cam]
+        return map_coordinates(img.astype(np.float64), [yr, xr - dx], **kw).astype(np.float32)
+
+    def _to_raw(self, dx: float) -> tuple[np.ndarray, np.ndarray]:
+        kw = dict(order=1, mode="nearest")
+        return (np.stack([self._lens_view(self._rect_ambient[c], c, dx, **kw) for c in (0, 1)]),
+                np.stack([self._lens_view(self._rect_projector[c], c, dx, **kw) for c in (0, 1)]))
 
     def _shift(self, t_s: float) -> float:
         return self.shift_px * math.sin(2 * math.pi * self.shift_hz * t_s)
@@ -169,6 +199,8 @@ class StereoPairSource:
         dx = self._shift(t_s)
         if dx == 0.0:
             return ViewSample(self._ambient, self._projector, self._ids, self._depth2)
+        if self._raw_coords is not None:
+            return ViewSample(*self._to_raw(dx), self._ids, self._depth2)
         from scipy.ndimage import shift
 
         move = lambda a: shift(a, (0, 0, dx), order=1, mode="nearest").astype(np.float32)  # noqa: E731

@@ -103,7 +103,8 @@ def test_compiled_ray_caster_equals_its_python_source(kernel):
     for fn in (kernel, kernel.py_func):
         z, X, n = np.empty((9, 12)), np.empty((9, 12, 3)), np.empty((9, 12, 3))
         a, o = np.empty((9, 12)), np.empty((9, 12), dtype=np.int64)
-        fn(np.eye(3), np.zeros(3), 11.8, 11.8, 5.5, 4.0, table, src._hf_atlas, src._tex_atlas, z, X, n, a, o)
+        fn(np.eye(3), np.zeros(3), 11.8, 11.8, 5.5, 4.0, np.zeros((0, 0, 2)), table, src._hf_atlas, src._tex_atlas,
+           z, X, n, a, o)
         outs.append((z, X, n, a, o))
     for got, want in zip(*outs):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
