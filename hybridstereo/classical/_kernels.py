@@ -305,55 +305,83 @@ def _right_keys(fin, dm, xs, rkey):
 
 
 @nb.njit(cache=True, inline="always")
-def _wta_keys(f, dm, d_u32, rkey, base):
-    """Smallest key ``cost << 8 | d`` of ``f[0:dm]``; lowers the right view's keys ``rkey[base + d]``."""
-    kmin = np.uint32(0xFFFFFFFF)
-    for d in range(dm):
-        du = np.uint64(d)
-        k = (np.uint32(f[du]) << np.uint32(8)) | np.uint32(d)
-        kmin = min(kmin, k)
-        rkey[base + du] = min(rkey[base + du], k)
-    return kmin
+def _path_step_final(cost, prev, cur, src, fin, p1, p2, n_disp, d16, xs16, rcost, rdisp):
+    """Last path step of a pixel x = ``xs16`` with its selection bookkeeping, all in uint16.
 
-
-@nb.njit(cache=True)
-def _finish_row(fin, kmins, codes, uniqueness, subpixel, lr_max_diff, min_bits, rkey, best_d, disp, conf):
-    """Selection of one row from its final costs ``fin[W, D]`` and WTA keys.
-
-    ``kmins[x]`` is the smallest key ``cost << 8 | d`` of pixel x (one min gives the
-    cost and the smallest d of the winner); ``rkey[W - 1 - xr]`` the smallest key of
-    the right view's pixel xr (stored reversed, so each left pixel lowers a contiguous
-    run). Applies uniqueness and sub-pixel, then the left-right check and the texture
-    check on the left codes.
+    Like :func:`_path_step_sum` (``fin[d] = src[d] + new path cost``); also lowers the
+    right view's running minimum ``rcost[d]`` (and sets ``rdisp[d] = d`` where it drops:
+    ties keep the smaller d, seen first) for the right pixel x - d, and returns the
+    smallest ``fin[d]`` over d <= x (the disparities that exist).
     """
-    w, n_disp = fin.shape
-    for xs in range(w):
-        kmin = kmins[xs]
-        bd, value, margin = _refine(fin[xs], min(n_disp, xs + 1), np.int64(kmin & np.uint32(0xFF)),
-                                    np.uint16(kmin >> np.uint32(8)), uniqueness, subpixel)
-        best_d[xs] = bd
-        disp[xs] = value
-        conf[xs] = margin
-    for xs in range(w):
-        bd = best_d[xs]
-        flat = _popcount64(codes[xs]) < np.uint64(min_bits)
-        lr_bad = False
-        if bd >= 0 and lr_max_diff >= 0:
-            rd = np.int64(rkey[w - 1 - (xs - bd)] & np.uint32(0xFF))
-            lr_bad = abs(rd - bd) > lr_max_diff
-        if flat or lr_bad:
-            disp[xs] = np.nan
-            conf[xs] = 0.0
+    minprev = prev[n_disp + 2]
+    q1 = np.uint16(p1)
+    base = np.uint16(minprev + np.uint16(p2))
+    mn = np.uint16(0x7FFF)
+    best = np.uint16(0xFFFF)
+    for d in range(n_disp):
+        m = min(min(prev[d + 1], base), np.uint16(min(prev[d], prev[d + 2]) + q1))
+        v = np.uint16(np.uint16(m - minprev) + np.uint16(cost[d]))
+        cur[d + 1] = v
+        mn = min(mn, v)
+        f = np.uint16(src[d] + v)
+        fin[d] = f
+        dd = d16[d]
+        rc = rcost[d]
+        rk = rdisp[d]
+        rdisp[d] = dd if f < rc else rk
+        rcost[d] = min(rc, f)
+        best = min(best, np.uint16(0xFFFF) if dd > xs16 else f)
+    cur[n_disp + 2] = mn
+    return best
+
+
+@nb.njit(cache=True, inline="always")
+def _refine_pixel(fin, best, xs16, d16, n_disp, uniqueness, subpixel):
+    """Selection of pixel x = ``xs16`` from its final costs ``fin[D]`` (valid for d <= x) and their minimum.
+
+    Same result as :func:`_select_pixel` on ``fin[0:min(D, x + 1)]``, with fixed-length,
+    branch-free uint16 loops: the winner is the smallest d of cost ``best``; the
+    second best is the minimum over the valid d outside winner ± 1.
+    """
+    one = np.uint16(1)
+    bd = np.uint16(0xFFFF)
+    for d in range(n_disp):
+        bd = min(bd, d16[d] if fin[d] == best else np.uint16(0xFFFF))
+    lo = np.uint16(bd - one) if bd > 0 else np.uint16(0)  # valid d < lo or bd + 1 < d <= x
+    hi = np.uint16(bd + one)
+    second = np.uint16(0xFFFF)
+    for d in range(n_disp):
+        dd = d16[d]
+        ok = (dd < lo) | ((dd > hi) & (dd <= xs16))
+        second = min(second, fin[d] if ok else np.uint16(0xFFFF))
+    b = np.int64(bd)
+    dm = min(n_disp, np.int64(xs16) + 1)
+    if b < 2 and b + 2 >= dm:
+        margin = 1.0
+    elif second == 0:
+        margin = 0.0
+    else:
+        margin = 1.0 - np.float64(best) / np.float64(second)
+    if dm < 2 or not margin > uniqueness:
+        return -1, np.float32(np.nan), 0.0
+    value = np.float32(b)
+    if subpixel and 0 < b < dm - 1:
+        c0 = np.float64(fin[b - 1])
+        c1 = np.float64(fin[b])
+        c2 = np.float64(fin[b + 1])
+        den = c0 - 2.0 * c1 + c2
+        if den > 0:
+            value = np.float32(b + 0.5 * (c0 - c2) / den)
+    return b, value, margin
 
 
 @nb.njit(cache=True)
-def _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg, state):
+def _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state):
     """First half-sweep: rows top→middle (``part`` 0) or bottom→middle (1).
 
     Each group of ``_ROWS`` rows gets its costs and both horizontal paths (the rows
     advance together so that the independent recurrences overlap), then the vertical
-    path of this part; ``cost`` (uint8 ``[H, W, D]``) receives the costs and ``agg``
-    the sum of the three paths.
+    path of this part; ``agg`` receives the sum of the three paths.
     """
     h, w = img.shape
     half = (h + 1) // 2
@@ -374,7 +402,6 @@ def _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg, state)
         for r in range(rows):
             y = y_first + step * (i0 + r)
             _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, crow[r])
-            cost[y] = crow[r]
             _reset_path(prev[r], n_disp)
             _reset_path(cur[r], n_disp)
         for xs in range(w):
@@ -407,12 +434,12 @@ def _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg, state)
 
 
 @nb.njit(cache=True)
-def _sgm4_second(part, cl, img, n_disp, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
+def _sgm4_second(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
                  lr_max_diff, min_bits, disp, conf):
     """Second half-sweep: the vertical path of ``part`` goes on over the other half.
 
-    Row by row, the final costs (the three stored paths plus this one) go to a row
-    buffer, folded into WTA keys as they are made, and are selected at once
+    Row by row, the costs are computed again (cheaper than storing them) and each
+    pixel's final costs (the three stored paths plus this one) are selected at once
     (``select``), or are written back into ``agg``.
     """
     h, w = img.shape
@@ -421,32 +448,49 @@ def _sgm4_second(part, cl, img, n_disp, p1, p2_lut, cost, agg, state, select, un
     n_rows = h - half if part == 0 else half
     step = 1 if part == 0 else -1
     y_first = 0 if part == 0 else h - 1
+    rev = np.empty(w, np.uint64)
     crow = np.empty((w, n_disp), np.uint8)
-    fin = np.empty((w, n_disp), np.uint16)
-    rkey = np.empty(w, np.uint32)
-    kmins = np.empty(w, np.uint32)
+    fin = np.empty(n_disp, np.uint16)
+    # right view's running minimum cost and its d, stored reversed (index W - 1 - x_right) so that each
+    # left pixel lowers a contiguous run; the last D entries catch the d > x that do not exist
+    rcost = np.empty(w + n_disp, np.uint16)
+    rdisp = np.empty(w + n_disp, np.uint16)
     best_d = np.empty(w, np.int64)
-    d_u32 = np.arange(n_disp).astype(np.uint32)  # d as a loaded vector, not a 64-bit induction variable
+    d16 = np.arange(n_disp).astype(np.uint16)  # d as a loaded vector, not a 64-bit induction variable
     vs = state[part]
     for k in range(n_rows):
         i = i_start + k
         y = y_first + step * i
         yu = np.uint64(y)
         yp = np.uint64(y - step)
-        crow[:, :] = cost[y]
+        _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, crow)
         vp = vs[i % 2]
         vc = vs[1 - i % 2]
         if select:
-            for j in range(w):
-                rkey[j] = np.uint32(0xFFFFFFFF)
+            rcost[:] = np.uint16(0xFFFF)
+            drow = disp[y]
+            crow_conf = conf[y]
             for xs in range(w):
                 x = np.uint64(xs)
+                xs16 = np.uint16(xs)
                 p2 = _p2_at(img, yu, x, yp, x, p2_lut)
-                base = np.uint64(w - 1 - xs)
-                _path_step_sum(crow[x], vp[x], vc[x], agg[yu, x], fin[x], p1, p2, n_disp)
-                kmins[xs] = _wta_keys(fin[x], min(n_disp, xs + 1), d_u32, rkey, base)
-            _finish_row(fin, kmins, cl[y], uniqueness, subpixel, lr_max_diff, min_bits, rkey, best_d, disp[y],
-                        conf[y])
+                base = w - 1 - xs
+                best = _path_step_final(crow[x], vp[x], vc[x], agg[yu, x], fin, p1, p2, n_disp, d16, xs16,
+                                        rcost[base:base + n_disp], rdisp[base:base + n_disp])
+                bd, value, margin = _refine_pixel(fin, best, xs16, d16, n_disp, uniqueness, subpixel)
+                best_d[xs] = bd
+                drow[xs] = value
+                crow_conf[xs] = margin
+            codes = cl[y]
+            for xs in range(w):  # left-right check (the right view's minima are final now), texture check
+                bd = best_d[xs]
+                flat = _popcount64(codes[xs]) < np.uint64(min_bits)
+                lr_bad = False
+                if bd >= 0 and lr_max_diff >= 0:
+                    lr_bad = abs(np.int64(rdisp[w - 1 - (xs - bd)]) - bd) > lr_max_diff
+                if flat or lr_bad:
+                    drow[xs] = np.nan
+                    crow_conf[xs] = 0.0
         else:
             for xs in range(w):
                 x = np.uint64(xs)
@@ -455,27 +499,27 @@ def _sgm4_second(part, cl, img, n_disp, p1, p2_lut, cost, agg, state, select, un
 
 
 @nb.njit(parallel=True, cache=True)
-def sgm4_kernel(cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
+def sgm4_kernel(cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
                 lr_max_diff, min_bits, disp, conf):
     """Costs, the 4-path SGM and (``select``) the selection, in two parallel regions of two parts.
 
     Part 0 sweeps down from the top row, part 1 up from the bottom row. First each
-    computes, for its half of the rows, the costs (stored in ``cost``, uint8
-    ``[H, W, D]``), both horizontal paths and its vertical path, and stores their sum
-    in ``agg`` (uint16 ``[H, W, D]``). Then each
+    computes, for its half of the rows, the costs, both horizontal paths and its
+    vertical path, and stores their sum in ``agg`` (uint16 ``[H, W, D]``). Then each
     carries its vertical path on through the other half, where the sum of the first
     part is waiting, and so holds the final costs of every row there: they are
     selected at once (``disp``/``conf`` ``[H, W]`` float32; uniqueness, sub-pixel,
     left-right check with ``lr_max_diff`` (-1: off), texture check with ``min_bits``
-    (0: off)) or, without ``select``, written back into ``agg``. ``state`` is uint16
+    (0: off)) or, without ``select``, written back into ``agg``. Costs are computed
+    from the census codes where needed, never stored. ``state`` is uint16
     ``[2, 2, W, D + 3]``: previous/current vertical path costs of each part. The two
     parts have equal work, so two threads split it evenly.
     """
     for part in nb.prange(2):
-        _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg, state)
+        _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state)
     for part in nb.prange(2):
-        _sgm4_second(part, cl, img, n_disp, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel, lr_max_diff,
-                     min_bits, disp, conf)
+        _sgm4_second(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
+                     lr_max_diff, min_bits, disp, conf)
 
 
 @nb.njit(parallel=True, cache=True)
