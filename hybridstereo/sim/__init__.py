@@ -7,6 +7,10 @@ Quick start::
     result.left, result.right            # EventStream of the rectified ideal rig
     result.label_times_us, result.disparity   # int64 [N], float32 [N, H, W] (NaN invalid), left view
 
+Lens distortion is optional (``RigSettings(distortion_left=(k1, k2, p1, p2, k3), ...)``, OpenCV
+radtan): the events and frames are then raw, the labels stay rectified, and
+``StereoRectifier(result.calibration)`` maps the events onto the labels' frame.
+
 Sequences on disk (DESIGN §3): :func:`write_sequence`, :func:`simulate_dataset`, or the
 ``hybridstereo simulate`` / ``hybridstereo simulate-dataset`` commands. A real rectified pair
 (Middlebury motorcycle) becomes an active recording with :func:`stereo_pair_source` — for

@@ -128,7 +128,9 @@ class DatasetPlan:
         if self.real_pair_in_test:
             jobs.append(("test", "middlebury_motorcycle_active", {"real_pair": True,
                                                                   "duration_s": min(self.duration_s, 1.0),
-                                                                  "seed": self.seed, "width": self.rig.width}))
+                                                                  "seed": self.seed, "width": self.rig.width,
+                                                                  "distortion": (self.rig.distortion_left,
+                                                                                 self.rig.distortion_right)}))
         return jobs
 
 
@@ -141,6 +143,9 @@ def _run_job(seq_dir: str, job: dict, split: str, threads: int) -> dict:
         from ._stereo_pair import motorcycle_settings, stereo_pair_source
 
         settings = motorcycle_settings(duration_s=job["duration_s"], seed=job["seed"], width=job["width"])
+        dl, dr = job.get("distortion", (None, None))
+        if dl is not None or dr is not None:  # the plan's lenses on the pair's rig
+            settings = settings.replace(rig=dataclasses.replace(settings.rig, distortion_left=dl, distortion_right=dr))
         source = stereo_pair_source(settings)
     else:
         settings = job["settings"]

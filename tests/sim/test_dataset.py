@@ -112,3 +112,14 @@ def test_dataset_puts_the_real_pair_in_test_only(tmp_path):
     assert seq_dir.endswith("test/middlebury_motorcycle_active")
     assert seq.meta["use"] == "test only" and seq.meta["preset"] == "middlebury_motorcycle"
     assert seq.sensor_size == (64, 43) and np.isfinite(seq.disparity(0)).mean() > 0.5
+    assert seq.meta["rectified"] and seq.calibration.is_rectified
+
+
+def test_dataset_plan_lenses_reach_every_sequence(tmp_path):
+    lens = (-0.3, 0.1, 0.0, 0.0)
+    rig = RigSettings(width=48, height=36, focal_px=340.608 * 48 / 346, distortion_left=lens, distortion_right=lens)
+    plan = DatasetPlan(n_train=0, n_val=0, n_test=0, duration_s=0.02, real_pair_in_test=True, rig=rig)
+    (seq_dir,) = simulate_dataset(tmp_path, plan, workers=1, progress=False)
+    seq = open_sequence(seq_dir)
+    assert not seq.meta["rectified"] and not seq.calibration.is_rectified
+    np.testing.assert_allclose(seq.calibration.dist_right, lens + (0.0,))
