@@ -39,50 +39,57 @@ def census_kernel(img, win_h, win_w, use_mean, out):
 
     Bit k (row-major over the window, centre skipped) is 1 when the neighbour is
     brighter than the reference: the centre pixel (``use_mean=False``) or the window
-    mean (``use_mean=True``, compared as ``n·I > sum`` in integers).
+    mean (``use_mean=True``, compared as ``n·I > sum`` in integers). The window has at
+    most 65 pixels (a 64-bit code), so ``n·I`` and the sum fit int16 and the codes
+    are built as four uint16 planes of 16 bits (16 lanes per AVX2 vector instead of 4).
     """
     h, w = img.shape
     ry = win_h // 2
     rx = win_w // 2
-    n = np.int32(win_h * win_w)
+    n = win_h * win_w
+    n_bits = n - 1
     wp = w + 2 * rx
-    pad = np.empty((h + 2 * ry, wp), np.int32)
+    pad = np.empty((h + 2 * ry, wp), np.int16)
     for yp in nb.prange(h + 2 * ry):
         y = min(max(yp - ry, 0), h - 1)
         for xp in range(wp):
-            pad[yp, xp] = np.int32(img[y, min(max(xp - rx, 0), w - 1)])
+            pad[yp, xp] = np.int16(img[y, min(max(xp - rx, 0), w - 1)])
+    scale = np.int16(n if use_mean else 1)
     for y in nb.prange(h):
-        ref = np.empty(w, np.int32)
-        code = np.zeros(w, np.uint64)
-        scaled = np.empty(wp, np.int32)
+        ref = np.empty(w, np.int16)
+        planes = np.zeros((4, w), np.uint16)  # plane j holds code bits 16 j … 16 j + 15
+        scaled = np.empty(wp, np.int16)
         if use_mean:
-            col = np.zeros(wp, np.int32)
+            col = np.zeros(wp, np.int16)
             for dy in range(win_h):
                 src = pad[y + dy]
                 for xp in range(wp):
-                    col[xp] += src[xp]
+                    col[xp] = np.int16(col[xp] + src[xp])
             for x in range(w):
                 ref[x] = col[x]
             for dx in range(1, win_w):
                 for x in range(w):
-                    ref[x] += col[x + dx]
+                    ref[x] = np.int16(ref[x] + col[x + dx])
         else:
             src = pad[y + ry]
             for x in range(w):
                 ref[x] = src[x + rx]
-        scale = n if use_mean else np.int32(1)
+        k = 0
         for dy in range(win_h):
             src = pad[y + dy]
             for xp in range(wp):
-                scaled[xp] = src[xp] * scale
+                scaled[xp] = np.int16(src[xp] * scale)
             for dx in range(win_w):
                 if dy == ry and dx == rx:
                     continue
+                plane = planes[(n_bits - 1 - k) // 16]  # the k-th bit ends at position n_bits - 1 - k
+                k += 1
                 for x in range(w):
-                    bit = np.uint64(1) if scaled[x + dx] > ref[x] else np.uint64(0)
-                    code[x] = (code[x] << np.uint64(1)) | bit
+                    bit = np.uint16(1) if scaled[x + dx] > ref[x] else np.uint16(0)
+                    plane[x] = np.uint16(np.uint16(plane[x] << np.uint16(1)) | bit)
         for x in range(w):
-            out[y, x] = code[x]
+            out[y, x] = ((np.uint64(planes[3, x]) << np.uint64(48)) | (np.uint64(planes[2, x]) << np.uint64(32))
+                         | (np.uint64(planes[1, x]) << np.uint64(16)) | np.uint64(planes[0, x]))
 
 
 @nb.njit(cache=True, inline="always")
