@@ -367,9 +367,10 @@ def cast_rays_kernel(R_cw, c_w, fx, fy, cx, cy, rays, obj, hf_atlas, tex_atlas, 
     """Cast one ray a pixel of a pinhole camera (pose R_cw: camera → world, centre c_w).
 
     ``rays`` is an empty (0, 0, 2) float64 array for the pinhole, or each pixel's normalised
-    undistorted direction (X/Z, Y/Z), shape (H, W, 2), for a distorted lens. ``obj`` is the packed object table (columns ``OBJ_*``; R is world → local). Fills ``out_z``
-    (depth along the optical axis, inf when nothing is hit), ``out_X`` / ``out_n`` (world hit
-    point and unit normal, [H, W, 3]), ``out_albedo`` and ``out_id`` (object index, -1).
+    undistorted direction (X/Z, Y/Z), shape (H, W, 2), for a distorted lens. ``obj`` is the
+    packed object table (columns ``OBJ_*``; R is world → local). Fills ``out_z`` (depth along
+    the optical axis, inf when nothing is hit), ``out_X`` / ``out_n`` (world hit point and unit
+    normal, [H, W, 3]), ``out_albedo`` and ``out_id`` (object index, -1).
     """
     for yy in nb.prange(out_z.shape[0]):
         _cast_row(yy, R_cw, c_w, fx, fy, cx, cy, rays, obj, hf_atlas, tex_atlas, out_z, out_X, out_n, out_albedo,
