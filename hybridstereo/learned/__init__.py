@@ -3,12 +3,14 @@
 Models take the network's input representation (``[B, C, H, W]``, or ``[B, T, C, H, W]`` for
 ActiveEventNet+) and return float disparity ``[B, H, W]`` in pixels; :func:`predict` wraps them for
 event streams or arrays and returns float32 NumPy. Weights are safetensors files
-(:func:`save_weights`, :func:`load_weights`).
+(:func:`save_weights`, :func:`load_weights`). Both accept classical disparity hints that modulate
+the cost volume (guided stereo: :class:`GuidanceSettings`, :func:`classical_hints`).
 """
 
 from ._cost_volume import COST_VOLUMES, CostVolume
 from ._export import export_onnx
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
+from ._guidance import GuidanceSettings, classical_hints, modulate_cost, pool_hints
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._predict import pad_for_network, predict, to_channels_last
 from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
@@ -17,6 +19,6 @@ from ._weights import load_weights, save_weights, shipped_weights_path
 
 __all__ = [
     "COST_VOLUMES", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusSettings", "ActiveEventNetSettings",
-    "CostVolume", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
-    "export_onnx", "load_weights", "pad_for_network", "predict", "save_weights", "shipped_weights_path", "to_channels_last",
+    "CostVolume", "GuidanceSettings", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
+    "classical_hints", "export_onnx", "load_weights", "modulate_cost", "pad_for_network", "pool_hints", "predict", "save_weights", "shipped_weights_path", "to_channels_last",
 ]

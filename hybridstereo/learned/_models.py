@@ -19,6 +19,7 @@ from ._aggregation import CostRefinement, Heads, Hourglass
 from ._cost_volume import CostVolume
 from ._errors import ModelSettingsError
 from ._features import FeatureNet
+from ._guidance import check_guidance, check_hints, modulate_cost, prepare_guide
 from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
 from ._temporal import TemporalFusion
 
@@ -77,9 +78,28 @@ class _Backbone(nn.Module):
         self.hourglasses = nn.ModuleList([Hourglass(c, conv=settings.conv) for _ in range(3)])
         self.heads = Heads(c, settings.max_disp)
 
-    def matching_cost(self, left, right):
-        """Refined cost ``cost0`` ``[N, D', H/4, W/4]`` of one bin pair ``[N, C, H, W]``."""
-        return self.refine(self.cost_volume(self.features(left), self.features(right)))
+    def matching_cost(self, left, right, guide=None):
+        """Refined cost ``cost0`` ``[N, D', H/4, W/4]`` of one bin pair ``[N, C, H, W]``.
+
+        ``guide``: ``(hints_q, validity, settings)``, the pooled hints ``[N, H/4, W/4]`` and the
+        :class:`GuidanceSettings` that modulate the cost volume before the refinement (see ``_guidance``);
+        None leaves it as it is.
+        """
+        cost = self.cost_volume(self.features(left), self.features(right))
+        if guide is not None:
+            hints_q, validity, settings = guide
+            cost = modulate_cost(cost, hints_q, validity, k=settings.k, c=settings.c)
+        return self.refine(cost)
+
+    def _guide(self, hints, hint_confidence, guidance, shape, layout):
+        """Check hints of ``shape`` and pool them to the cost-volume grid (None when there are none)."""
+        settings = check_guidance(guidance)
+        hints, hint_confidence = check_hints(hints, hint_confidence, shape, layout)
+        if hints is None:
+            return None
+        hints = hints.flatten(0, -3)
+        conf = None if hint_confidence is None else hint_confidence.flatten(0, -3)
+        return (*prepare_guide(hints, conf, settings, self.settings.max_disp), settings)
 
     def _regress(self, stage_costs, size, stages):
         if stages == "last":
@@ -104,14 +124,15 @@ class ActiveEventNet(_Backbone):
     def __init__(self, settings: ActiveEventNetSettings | None = None, **kwargs):
         super().__init__(_settings(ActiveEventNetSettings, settings, kwargs))
 
-    def stage_costs(self, left, right):
+    def stage_costs(self, left, right, guide=None):
         """The four 1/4-resolution stage costs (cost0, hg1, hg2, hg3), each ``[B, D', H/4, W/4]``."""
-        costs = [self.matching_cost(left, right)]
+        costs = [self.matching_cost(left, right, guide)]
         for hourglass in self.hourglasses:
             costs.append(hourglass(costs[-1]))
         return costs
 
-    def forward(self, left: torch.Tensor, right: torch.Tensor, *, stages: str = "last"):
+    def forward(self, left: torch.Tensor, right: torch.Tensor, *, stages: str = "last", hints=None,
+                hint_confidence=None, guidance=None):
         """Disparity of the left view.
 
         Parameters
@@ -120,6 +141,14 @@ class ActiveEventNet(_Backbone):
             Input representations; H and W multiples of 16, W/4 >= max_disp/4.
         stages : {"last", "all"}
             ``"last"``: the final stage only; ``"all"``: the four stages (for the loss).
+        hints : Tensor, shape (B, H, W), optional
+            Disparity hints in full-resolution pixels (NaN = none), e.g. from the classical track;
+            they modulate the cost volume (guided stereo, see ``hybridstereo.learned._guidance``).
+            None: the unguided network, bit-identical to calling it without the argument.
+        hint_confidence : Tensor, shape (B, H, W), optional
+            Confidence of each hint in [0, 1] (None: 1).
+        guidance : GuidanceSettings, optional
+            Gain, width and pooling of the modulation (None: the paper's k = 10, c = 1).
 
         Returns
         -------
@@ -127,19 +156,25 @@ class ActiveEventNet(_Backbone):
         """
         _check_pair(left, right, self.settings, temporal=False)
         _check_stages(stages)
-        costs = self.stage_costs(left, right) if stages == "all" else self._last_costs(left, right)
+        guide = self._guide(hints, hint_confidence, guidance, (left.shape[0], *left.shape[-2:]), "[B, H, W]")
+        costs = self.stage_costs(left, right, guide) if stages == "all" else self._last_costs(left, right, guide)
         return self._regress(costs, left.shape[-2:], stages)
 
-    def _last_costs(self, left, right):
-        x = self.matching_cost(left, right)
+    def _last_costs(self, left, right, guide=None):
+        x = self.matching_cost(left, right, guide)
         for hourglass in self.hourglasses:
             x = hourglass(x)
         return [x]
 
-    def disparity_and_confidence(self, left: torch.Tensor, right: torch.Tensor):
-        """Last-stage disparity and its peak softmax probability (a confidence in (0, 1]), both ``[B, H, W]``."""
+    def disparity_and_confidence(self, left: torch.Tensor, right: torch.Tensor, *, hints=None,
+                                 hint_confidence=None, guidance=None):
+        """Last-stage disparity and its peak softmax probability (a confidence in (0, 1]), both ``[B, H, W]``.
+
+        ``hints``, ``hint_confidence``, ``guidance``: as in :meth:`forward`.
+        """
         _check_pair(left, right, self.settings, temporal=False)
-        return self.heads.stage(Heads.num_stages - 1, self._last_costs(left, right)[0], left.shape[-2:])
+        guide = self._guide(hints, hint_confidence, guidance, (left.shape[0], *left.shape[-2:]), "[B, H, W]")
+        return self.heads.stage(Heads.num_stages - 1, self._last_costs(left, right, guide)[0], left.shape[-2:])
 
 
 class ActiveEventNetPlus(_Backbone):
@@ -162,9 +197,12 @@ class ActiveEventNetPlus(_Backbone):
         s = self.settings
         self.temporal = TemporalFusion(s.num_disp, s.hidden, cell=s.temporal_cell, bidirectional=s.bidirectional)
 
-    def encode_bins(self, left: torch.Tensor, right: torch.Tensor):
-        """Per-bin front end of ``[N, C, H, W]`` pairs: ``(cost0, hg1)``, each ``[N, D', H/4, W/4]``."""
-        cost0 = self.matching_cost(left, right)
+    def encode_bins(self, left: torch.Tensor, right: torch.Tensor, guide=None):
+        """Per-bin front end of ``[N, C, H, W]`` pairs: ``(cost0, hg1)``, each ``[N, D', H/4, W/4]``.
+
+        ``guide``: pooled hints ``(hints_q, validity, settings)`` (see :meth:`matching_cost`) or None.
+        """
+        cost0 = self.matching_cost(left, right, guide)
         return cost0, self.hourglasses[0](cost0)
 
     def decode(self, sequence: torch.Tensor, size, *, reference_cost0: torch.Tensor | None = None,
@@ -179,7 +217,8 @@ class ActiveEventNetPlus(_Backbone):
         costs = [reference_cost0, fused, x2, x3] if stages == "all" else [x3]
         return self._regress(costs, size, stages)
 
-    def forward(self, left: torch.Tensor, right: torch.Tensor, *, stages: str = "last"):
+    def forward(self, left: torch.Tensor, right: torch.Tensor, *, stages: str = "last", hints=None,
+                hint_confidence=None, guidance=None):
         """Disparity of the left view at the reference bin.
 
         Parameters
@@ -187,6 +226,14 @@ class ActiveEventNetPlus(_Backbone):
         left, right : Tensor, shape (B, T, C, H, W)
             T time bins, oldest first.
         stages : {"last", "all"}
+        hints : Tensor, shape (B, H, W) or (B, T, H, W), optional
+            Disparity hints in full-resolution pixels (NaN = none) that modulate each bin's cost
+            volume: one map per sample (used for the bins ``guidance.bins`` names) or one per bin.
+            None: the unguided network, bit-identical to calling it without the argument.
+        hint_confidence : Tensor, same shape as ``hints``, optional
+            Confidence in [0, 1] (None: 1).
+        guidance : GuidanceSettings, optional
+            None: the paper's k = 10, c = 1, every bin.
 
         Returns
         -------
@@ -197,7 +244,23 @@ class ActiveEventNetPlus(_Backbone):
         b, t = left.shape[:2]
         if self.settings.window == "centred" and t != self.settings.num_bins:
             raise ShapeError(f"left: a centred window needs T = num_bins = {self.settings.num_bins}, found T = {t}")
-        cost0, hg1 = self.encode_bins(left.flatten(0, 1), right.flatten(0, 1))
         ref = self.settings.reference_bin if self.settings.window == "centred" else t - 1
+        guide = None
+        if hints is not None:
+            size = tuple(left.shape[-2:])
+            per_bin = isinstance(hints, torch.Tensor) and hints.ndim == 4
+            shape, layout = ((b, t, *size), "[B, T, H, W]") if per_bin else ((b, *size), "[B, H, W]")
+            hints, hint_confidence = check_hints(hints, hint_confidence, shape, layout)
+            if not per_bin:  # one map per sample: the bins guidance.bins names get it, the others none
+                guided = range(t) if check_guidance(guidance).bins == "all" else (ref,)
+                nan = torch.full_like(hints, float("nan"))
+                hints = torch.stack([hints if i in guided else nan for i in range(t)], dim=1)
+                if hint_confidence is not None:
+                    hint_confidence = hint_confidence.unsqueeze(1).expand(b, t, *size)
+            guide = self._guide(hints, hint_confidence, guidance, (b, t, *size), "[B, T, H, W]")
+        else:
+            check_hints(None, hint_confidence, (), "")  # confidence without hints is an error
+            check_guidance(guidance)
+        cost0, hg1 = self.encode_bins(left.flatten(0, 1), right.flatten(0, 1), guide)
         reference = cost0.unflatten(0, (b, t))[:, ref]
         return self.decode(hg1.unflatten(0, (b, t)), left.shape[-2:], reference_cost0=reference, stages=stages)

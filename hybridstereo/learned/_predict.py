@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from .._errors import ShapeError
 from ._data import keep_torch_threads
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
+from ._guidance import check_guidance
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._weights import MODELS, load_weights, shipped_weights_path
 
@@ -106,9 +107,42 @@ def pad_for_network(x: torch.Tensor, num_disp: int) -> tuple[torch.Tensor, int]:
     return F.pad(x, (0, new_w - width, top, 0)), top
 
 
+def _hint_inputs(hints, hint_confidence, n: int, size, batched: bool):
+    """Hints / confidence as float32 tensors ``[N, H, W]`` matching the inputs (None stays None)."""
+    layout = "[N, H, W]" if batched else "[H, W]"
+    expected = (n, *size) if batched else tuple(size)
+    if hints is None and hint_confidence is not None:
+        raise ShapeError("hint_confidence: given without hints")
+    out = []
+    for name, x in (("hints", hints), ("hint_confidence", hint_confidence)):
+        if x is None:
+            out.append(None)
+            continue
+        t = x if isinstance(x, torch.Tensor) else torch.as_tensor(np.asarray(x))
+        if not t.is_floating_point():
+            raise ShapeError(f"{name}: expected a float array {layout} (NaN = no hint), found dtype {t.dtype}")
+        if tuple(t.shape) != expected:
+            raise ShapeError(f"{name}: expected shape {expected} {layout} to match the inputs, found {tuple(t.shape)}")
+        t = t.detach().float()
+        out.append(t if batched else t.unsqueeze(0))
+    return out
+
+
+def _pad_hints(x, num_disp):
+    """Pad hints like :func:`pad_for_network` pads the inputs, with NaN (no hint) instead of zeros."""
+    if x is None:
+        return None
+    height, width = x.shape[-2:]
+    padded, top = pad_for_network(x, num_disp)
+    out = torch.full_like(padded, float("nan"))
+    out[..., top:, :width] = x
+    return out
+
+
 def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "fp32", device="cpu",
             times_us=None, window_us: int | None = None, max_disp: int | None = None,
-            return_confidence: bool = False, batch_size: int = 4):
+            return_confidence: bool = False, batch_size: int = 4, hints=None, hint_confidence=None,
+            guidance=None):
     """Disparity of the left view with ActiveEventNet or ActiveEventNet+.
 
     Parameters
@@ -137,6 +171,15 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         Also return the peak softmax probability of the last stage (ActiveEventNet only).
     batch_size : int
         Samples per forward pass.
+    hints : array or Tensor, shape (H, W) or (N, H, W), float, optional
+        Disparity hints in full-resolution pixels (NaN = no hint), one map per output map (e.g. the
+        classical answers of :func:`classical_hints`); they modulate the cost volume (guided stereo,
+        Poggi et al. 2019; no retraining needed). ActiveEventNet+ applies them to the bins
+        ``guidance.bins`` names. None: the unguided prediction, unchanged.
+    hint_confidence : array or Tensor, same shape as ``hints``, optional
+        Confidence of each hint in [0, 1]; None: 1 for every hint.
+    guidance : GuidanceSettings, optional
+        Gain ``k``, width ``c``, pooling rule (None: the paper's k = 10, c = 1, confident majority).
 
     Returns
     -------
@@ -160,6 +203,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         if times_us is not None or window_us is not None:
             raise ShapeError("times_us/window_us: only meaningful with event streams, not ready input tensors")
         (lx, rx), batched = _tensor_inputs(left, right, net)
+    check_guidance(guidance)
+    hx, cx = _hint_inputs(hints, hint_confidence, lx.shape[0], lx.shape[-2:], batched)
     device = torch.device(device)
     height, width = lx.shape[-2:]
     was_training = net.training
@@ -176,11 +221,17 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
                     if precision == "bf16" and padded.ndim == 4:
                         padded = padded.contiguous(memory_format=torch.channels_last)
                     pair.append(padded)
+                guide = {}
+                if hx is not None:
+                    guide = {"hints": _pad_hints(hx[i:i + batch_size].to(device), net.settings.num_disp),
+                             "hint_confidence": None if cx is None else
+                             _pad_hints(cx[i:i + batch_size].to(device), net.settings.num_disp),
+                             "guidance": guidance}
                 if isinstance(net, ActiveEventNet):
-                    disp, conf = net.disparity_and_confidence(*pair)
+                    disp, conf = net.disparity_and_confidence(*pair, **guide)
                     confidences.append(conf[:, top:, :width].float().cpu())
                 else:
-                    disp = net(*pair)
+                    disp = net(*pair, **guide)
                 disparities.append(disp[:, top:, :width].float().cpu())
     finally:
         net.train(was_training)
