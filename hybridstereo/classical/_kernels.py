@@ -363,23 +363,17 @@ def _refine_pixel(fin, best, xs16, d16, n_disp, uniqueness, subpixel):
         second = min(second, fin[d] if ok else np.uint16(0xFFFF))
     b = np.int64(bd)
     dm = min(n_disp, np.int64(xs16) + 1)
-    if b < 2 and b + 2 >= dm:
-        margin = 1.0
-    elif second == 0:
-        margin = 0.0
-    else:
-        margin = 1.0 - np.float64(best) / np.float64(second)
-    if dm < 2 or not margin > uniqueness:
-        return -1, np.float32(np.nan), 0.0
-    value = np.float32(b)
-    if subpixel and 0 < b < dm - 1:
-        c0 = np.float64(fin[b - 1])
-        c1 = np.float64(fin[b])
-        c2 = np.float64(fin[b + 1])
-        den = c0 - 2.0 * c1 + c2
-        if den > 0:
-            value = np.float32(b + 0.5 * (c0 - c2) / den)
-    return b, value, margin
+    # branch-free from here (whether a pixel is kept is data-dependent: a branch mispredicts)
+    ratio = np.float64(best) / (np.float64(second) if second != 0 else 1.0)
+    margin = 1.0 if (b < 2) & (b + 2 >= dm) else (0.0 if second == 0 else 1.0 - ratio)
+    keep = (dm >= 2) & (margin > uniqueness)
+    c0 = np.float64(fin[max(b - 1, 0)])
+    c1 = np.float64(fin[b])
+    c2 = np.float64(fin[min(b + 1, n_disp - 1)])
+    den = c0 - 2.0 * c1 + c2
+    fitted = np.float32(b + 0.5 * (c0 - c2) / (den if den > 0 else 1.0))
+    value = fitted if subpixel & (b > 0) & (b < dm - 1) & (den > 0) else np.float32(b)
+    return (b if keep else -1), (value if keep else np.float32(np.nan)), (margin if keep else 0.0)
 
 
 @nb.njit(cache=True)
