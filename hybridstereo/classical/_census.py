@@ -176,6 +176,8 @@ class CensusMatcher:
         self.settings = settings
         self._shape = None
         self._p2 = settings.p2_table()
+        if settings.p2_gradient == 0:
+            self._p2 = self._p2[:1].copy()  # constant P2: the kernels then skip the intensity lookups
 
     def _buffers(self, shape: tuple[int, int]) -> None:
         if self._shape == shape:

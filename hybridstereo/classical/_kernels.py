@@ -179,6 +179,9 @@ def _reset_path(buf, n_disp):
 
 @nb.njit(cache=True, inline="always")
 def _p2_at(img, y, x, yp, xp, p2_lut):
+    """P2 between pixels (y, x) and (yp, xp); a one-entry ``p2_lut`` is a constant P2 (no image reads)."""
+    if p2_lut.shape[0] == 1:
+        return p2_lut[0]
     a = np.int32(img[y, x])
     b = np.int32(img[yp, xp])
     return p2_lut[abs(a - b)]
