@@ -161,7 +161,9 @@ class CensusMatcher:
     over 4 or 8 paths → WTA with uniqueness, left-right check and sub-pixel
     refinement → speckle removal. With 4 paths everything after the census is one
     kernel (:func:`._kernels.sgm4_kernel`): a downward and an upward sweep, two
-    threads, costs computed on the fly, selection fused with the last path.
+    threads, costs computed on the fly, selection fused with the last path. That kernel
+    is compiled for each number of disparities (constant d loops), so the first
+    matcher with a new ``max_disp`` spends some seconds compiling (cached on disk).
 
     Parameters
     ----------
@@ -176,6 +178,7 @@ class CensusMatcher:
         self.settings = settings
         self._shape = None
         self._p2 = settings.p2_table()
+        self._d_tag = K.disparity_tag(settings.max_disp)  # D as a type: constant d loops in the 4-path kernel
         if settings.p2_gradient == 0:
             self._p2 = self._p2[:1].copy()  # constant P2: the kernels then skip the intensity lookups
 
@@ -208,8 +211,8 @@ class CensusMatcher:
 
     def _sgm4(self, left, select: bool, disp, conf) -> None:
         s = self.settings
-        K.sgm4_kernel(self._codes_l, self._codes_r, left, s.max_disp, s.n_bits, s.P1, self._p2, self._agg, self._paths,
-                      select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, disp, conf)
+        K.sgm4_kernel(self._codes_l, self._codes_r, left, *self._d_tag, s.n_bits, s.P1, self._p2, self._agg,
+                      self._paths, select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, disp, conf)
 
     def _sgm8(self, left) -> None:
         s = self.settings

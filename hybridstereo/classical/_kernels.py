@@ -379,14 +379,25 @@ def _refine_pixel(fin, best, xs16, d16, n_disp, uniqueness, subpixel):
     return (b if keep else -1), (value if keep else np.float32(np.nan)), (margin if keep else 0.0)
 
 
+def disparity_tag(n_disp: int) -> tuple[tuple, tuple]:
+    """D as the lengths of two short tuples (``D // 16 + 1`` and ``D % 16 + 1``); see :func:`sgm4_kernel`."""
+    return (0,) * (n_disp // 16 + 1), (0,) * (n_disp % 16 + 1)
+
+
+@nb.njit(cache=True, inline="always")
+def _tag_disparities(d_hi, d_lo):
+    return (len(d_hi) - 1) * 16 + len(d_lo) - 1
+
+
 @nb.njit(cache=True)
-def _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state):
+def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
     """First half-sweep: rows top→middle (``part`` 0) or bottom→middle (1).
 
     Each group of ``_ROWS`` rows gets its costs and both horizontal paths (the rows
     advance together so that the independent recurrences overlap), then the vertical
     path of this part; ``agg`` receives the sum of the three paths.
     """
+    n_disp = _tag_disparities(d_hi, d_lo)  # a compile-time constant: see sgm4_kernel
     h, w = img.shape
     half = (h + 1) // 2
     n_rows = half if part == 0 else h - half
@@ -438,7 +449,7 @@ def _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state):
 
 
 @nb.njit(cache=True)
-def _sgm4_second(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
+def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
                  lr_max_diff, min_bits, disp, conf):
     """Second half-sweep: the vertical path of ``part`` goes on over the other half.
 
@@ -446,6 +457,7 @@ def _sgm4_second(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state, sele
     pixel's final costs (the three stored paths plus this one) are selected at once
     (``select``), or are written back into ``agg``.
     """
+    n_disp = _tag_disparities(d_hi, d_lo)  # a compile-time constant: see sgm4_kernel
     h, w = img.shape
     half = (h + 1) // 2
     i_start = half if part == 0 else h - half  # steps this path has taken
@@ -503,7 +515,7 @@ def _sgm4_second(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state, sele
 
 
 @nb.njit(parallel=True, cache=True)
-def sgm4_kernel(cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
+def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
                 lr_max_diff, min_bits, disp, conf):
     """Costs, the 4-path SGM and (``select``) the selection, in two parallel regions of two parts.
 
@@ -518,11 +530,18 @@ def sgm4_kernel(cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state, select, uni
     from the census codes where needed, never stored. ``state`` is uint16
     ``[2, 2, W, D + 3]``: previous/current vertical path costs of each part. The two
     parts have equal work, so two threads split it evenly.
+
+    ``d_hi, d_lo = disparity_tag(D)`` give the number of disparities as the lengths of
+    two tuples, which are part of their types: every D gets its own compiled kernel
+    whose d loops have constant trip counts (fully unrolled, no remainder handling;
+    the H-path step measured 25 % faster than with a run-time D). Two short tuples
+    because a parallel region takes tuples of at most 100 elements. The first call
+    with a new D compiles (seconds; cached on disk afterwards).
     """
     for part in nb.prange(2):
-        _sgm4_first(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state)
+        _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state)
     for part in nb.prange(2):
-        _sgm4_second(part, cl, cr, img, n_disp, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
+        _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
                      lr_max_diff, min_bits, disp, conf)
 
 
