@@ -12,9 +12,12 @@ def register(subparsers):
     p.add_argument("--data", required=True, help="dataset root, split folder or one sequence folder")
     p.add_argument("--methods", default="sgbm,census_pattern",
                    help=f"comma-separated, from: {','.join(METHOD_NAMES)} (census = census SGM on count images, "
-                        "census_pattern = on lock-in pattern images; sgm_recon = SGBM on reconstructions)")
+                        "census_pattern = on lock-in pattern images; sgm_recon = SGBM on reconstructions; "
+                        "*_guided = the network guided by census_pattern's answers)")
     p.add_argument("--out", required=True, help="output folder (reruns resume from out/partial)")
     p.add_argument("--split", default="test", help="split sub-folder when the dataset has one (default: test)")
+    p.add_argument("--paper-variant", choices=("real", "sim"), default=None,
+                   help="the paper's .npy layout: which dataset (f·B, depth unit); default: from the depth shape")
     p.add_argument("--max-labels", type=int, default=None, help="labels per sequence, evenly spaced (default: all)")
     p.add_argument("--window-us", type=int, default=None, help="bin length in µs (default: the label period)")
     p.add_argument("--max-disp", type=int, default=CLASSICAL_MAX_DISP,
@@ -44,7 +47,8 @@ def run(args) -> int:
     settings = EvalSettings(window_us=args.window_us, max_labels=args.max_labels)
     out = Path(args.out)
     figures = FigureCollector(out / "figures", figure_labels) if figure_labels else None
-    rows = run_evaluation(find_sequences(args.data, split=args.split), methods, out, settings,
+    sequences = find_sequences(args.data, split=args.split, paper_variant=args.paper_variant)
+    rows = run_evaluation(sequences, methods, out, settings,
                           progress=lambda work: tqdm(work, desc="sequence × method", unit="run"),
                           on_prediction=figures)
     if figures is not None:

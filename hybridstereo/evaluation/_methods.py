@@ -89,23 +89,34 @@ def _census_pattern(max_disp: int) -> StreamMethod:
     return StreamMethod("census_pattern", run, history_us=500_000)
 
 
-def _learned(model: str, *, weights=None, precision: str = "fp32", device: str = "cpu") -> StreamMethod:
-    from ..learned import load_weights, predict, shipped_weights_path
+def _learned(model: str, *, weights=None, precision: str = "fp32", device: str = "cpu", guided: bool = False,
+             max_disp: int = CLASSICAL_MAX_DISP) -> StreamMethod:
+    from ..learned import classical_hints, predict
+    from ..learned._predict import _resolve_model
 
-    network = load_weights(shipped_weights_path(model) if weights is None else weights).eval()
+    # as predict(model=...) resolves it: missing shipped weights raise MissingWeightsError saying how to
+    # train them; a file holding the other network raises WeightsError
+    network = _resolve_model(model, weights, None).eval()
     num_bins = int(getattr(network.settings, "num_bins", 1))
     n_params = sum(p.numel() for p in network.parameters())
     network = network.to(device)
 
     def run(left, right, t_us, window_us, meta):
+        hints = confidence = None
+        if guided:  # census_pattern first; its answers (and confidence) guide the network's cost volume
+            hints, confidence = classical_hints(left, right, t_us, window_us, method="census_pattern",
+                                                f_mod=meta.get("projector_frequency_hz"), max_disp=max_disp)
         return predict(left, right, model=network, times_us=t_us, window_us=window_us, precision=precision,
-                       device=device)
+                       device=device, hints=hints, hint_confidence=confidence)
 
-    return StreamMethod(model, run, num_bins=num_bins, parameters=n_params, device=str(device))
+    # guided: census_pattern estimates each bin's projector phase from the 0.5 s before its end
+    return StreamMethod(f"{model}_guided" if guided else model, run, history_us=500_000 if guided else 0,
+                        num_bins=num_bins, parameters=n_params, device=str(device))
 
 
 #: Method name → factory; factories take the options of :func:`make_method`.
-METHOD_NAMES = ("sgbm", "sgm_recon", "census", "census_pattern", "activeeventnet", "activeeventnet_plus")
+METHOD_NAMES = ("sgbm", "sgm_recon", "census", "census_pattern", "activeeventnet", "activeeventnet_plus",
+                "activeeventnet_guided", "activeeventnet_plus_guided")
 
 
 def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, precision: str = "fp32",
@@ -114,7 +125,12 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
 
     ``max_disp`` is the classical matchers' search range (the networks keep their own);
     ``weights``/``precision``/``device`` apply to the learned methods (``weights=None``:
-    the shipped weights).
+    the shipped weights of the network, e.g. ``activeeventnet.safetensors`` for
+    ``activeeventnet_guided``; missing shipped weights raise
+    :class:`~hybridstereo.learned.MissingWeightsError` saying how to train them).
+    ``*_guided`` runs ``census_pattern`` first and passes its answers and confidence to the
+    network as hints (Gaussian cost-volume modulation, :class:`~hybridstereo.learned.GuidanceSettings`
+    defaults: k = 10, c = 1); ``max_disp`` is then the hint matcher's range.
     """
     if name in ("sgbm", "sgm_recon", "census", "census_pattern"):
         factory = {"sgbm": _sgbm, "sgm_recon": _sgm_reconstruction, "census": _census,
@@ -122,4 +138,7 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
         return factory(max_disp)
     if name in ("activeeventnet", "activeeventnet_plus"):
         return _learned(name, weights=weights, precision=precision, device=device)
+    if name in ("activeeventnet_guided", "activeeventnet_plus_guided"):
+        return _learned(name.removesuffix("_guided"), weights=weights, precision=precision, device=device,
+                        guided=True, max_disp=max_disp)
     raise ShapeError(f"unknown method {name!r}; choose from {', '.join(METHOD_NAMES)}")
