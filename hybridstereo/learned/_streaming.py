@@ -55,13 +55,19 @@ class StreamingActiveEventNetPlus:
         self._size = None
 
     @torch.no_grad()
-    def push(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor | None:
-        """Add one bin pair ``[B, C, H, W]`` and return the disparity ``[B, H, W]`` (or None, see the class)."""
+    def push(self, left: torch.Tensor, right: torch.Tensor, *, hints=None, hint_confidence=None,
+             guidance=None) -> torch.Tensor | None:
+        """Add one bin pair ``[B, C, H, W]`` and return the disparity ``[B, H, W]`` (or None, see the class).
+
+        ``hints``/``hint_confidence`` ``[B, H, W]`` guide this bin's cost volume (as per-bin hints of
+        :meth:`ActiveEventNetPlus.forward`); they are cached with the bin, so later outputs keep them.
+        """
         _check_pair(left, right, self.model.settings, temporal=False)
         size = tuple(left.shape[-2:])
         if self._size is not None and (size != self._size or left.shape[0] != self._cache[-1].shape[0]):
             raise ShapeError(f"left: shape {tuple(left.shape)} differs from the cached bins; call reset() first")
-        _, hg1 = self.model.encode_bins(left, right)
+        guide = self.model._guide(hints, hint_confidence, guidance, (left.shape[0], *size), "[B, H, W]")
+        _, hg1 = self.model.encode_bins(left, right, guide)
         self._cache.append(hg1)
         self._size = size
         if self.centred and len(self._cache) < self.num_bins:

@@ -215,3 +215,17 @@ def test_classical_hints_from_the_pattern_matcher():
     assert batch.shape == bconf.shape == (2, 64, 128)
     with pytest.raises(ModelSettingsError, match="method must be one of"):
         classical_hints(left, right, 200_000, 50_000, method="psm")
+
+
+def test_streaming_with_per_bin_hints_equals_the_windowed_model(net_plus):
+    from hybridstereo.learned import StreamingActiveEventNetPlus
+
+    lp, rp = small_pair(bins=2, seed=4)
+    hints = torch.full((1, 2, 64, 128), float("nan"))
+    hints[:, 0, :32], hints[:, 1, 16:] = 12.0, 20.0
+    stream = StreamingActiveEventNetPlus(net_plus)
+    with torch.no_grad():
+        stream.push(lp[:, 0], rp[:, 0], hints=hints[:, 0])
+        out = stream.push(lp[:, 1], rp[:, 1], hints=hints[:, 1])
+        windowed = net_plus(lp, rp, hints=hints)
+    assert torch.allclose(out, windowed, atol=1e-5)
