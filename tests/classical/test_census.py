@@ -188,3 +188,27 @@ def test_time_surface_and_binary_bins(slanted_pair, representation):
     ok = np.isfinite(d)
     assert d.shape == (260, 346) and ok.mean() > 0.5
     assert np.abs(d[ok] - truth[ok]).mean() < 0.5
+
+
+@pytest.mark.parametrize("max_disp, p2_gradient", [(20, 0.0), (32, 6.0)])
+def test_four_path_matcher_matches_reference_for_other_d(rng, max_disp, p2_gradient):
+    # the 4-path kernel is compiled per D (unrolled d loops): check D with and without a remainder of 16,
+    # constant P2 (one-entry table) and the edge-aware table, texture check on
+    s = CensusSettings(max_disp=max_disp, window="5x5", P1=3, P2=30, p2_gradient=p2_gradient, uniqueness=0.1,
+                       lr_max_diff=0, speckle_window=0, min_texture_bits=3)
+    left = _texture(rng, (9, 2 * max_disp + 7))
+    right = np.roll(left, -5, axis=1)
+    right[:, -5:] = _texture(rng, (9, 5))
+    left[:3, :6] = 100  # a flat corner: texture check
+    d, c = CensusMatcher(s).compute(left, right, return_confidence=True)
+    cl = ref.census_reference(left, 5, 5, True)
+    cost = ref.cost_volume_reference(cl, ref.census_reference(right, 5, 5, True), max_disp, s.n_bits)
+    agg = ref.aggregate_reference(cost, left, 3, s.p2_table(), 4)
+    d_ref, c_ref = ref.select_reference(agg, max_disp, 0.1, 0, True)
+    flat = np.bitwise_count(cl) < 3
+    d_ref[flat] = np.nan
+    c_ref[flat] = 0.0
+    np.testing.assert_array_equal(np.isnan(d), np.isnan(d_ref))
+    np.testing.assert_allclose(d, d_ref, atol=1e-5)
+    np.testing.assert_allclose(c, c_ref, atol=1e-6)
+    assert np.isfinite(d).mean() > 0.3 and np.isnan(d).any()
