@@ -5,11 +5,13 @@ ActiveEventNet+) and return float disparity ``[B, H, W]`` in pixels; :func:`pred
 event streams or arrays and returns float32 NumPy. Weights are safetensors files
 (:func:`save_weights`, :func:`load_weights`). Both accept classical disparity hints that modulate
 the cost volume (guided stereo: :class:`GuidanceSettings`, :func:`classical_hints`).
+:class:`ActiveEventNetPlusFusion` adds APS frames (events + frames, the paper's extension).
 """
 
 from ._cost_volume import COST_VOLUMES, CostVolume
 from ._export import export_onnx
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
+from ._fusion import MODALITIES, ActiveEventNetPlusFusion, ActiveEventNetPlusFusionSettings, CostFusion, frames_to_tensor
 from ._guidance import GuidanceSettings, classical_hints, modulate_cost, pool_hints
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._predict import pad_for_network, predict, to_channels_last
@@ -18,7 +20,8 @@ from ._streaming import StreamingActiveEventNetPlus
 from ._weights import load_weights, save_weights, shipped_weights_path
 
 __all__ = [
-    "COST_VOLUMES", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusSettings", "ActiveEventNetSettings",
+    "COST_VOLUMES", "MODALITIES", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusFusion",
+    "ActiveEventNetPlusFusionSettings", "ActiveEventNetPlusSettings", "ActiveEventNetSettings", "CostFusion",
     "CostVolume", "GuidanceSettings", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
-    "classical_hints", "export_onnx", "load_weights", "modulate_cost", "pad_for_network", "pool_hints", "predict", "save_weights", "shipped_weights_path", "to_channels_last",
+    "classical_hints", "export_onnx", "frames_to_tensor", "load_weights", "modulate_cost", "pad_for_network", "pool_hints", "predict", "save_weights", "shipped_weights_path", "to_channels_last",
 ]

@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from .._errors import ShapeError
 from ._data import keep_torch_threads
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
+from ._fusion import ActiveEventNetPlusFusion, frames_to_tensor
 from ._guidance import check_guidance
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._weights import MODELS, load_weights, shipped_weights_path
@@ -128,6 +129,49 @@ def _hint_inputs(hints, hint_confidence, n: int, size, batched: bool):
     return out
 
 
+def _frame_inputs(net, frames_left, frames_right, frame_times_us, times_us, n: int, size):
+    """Frame pairs and ages for each of the ``n`` output maps: ``(left, right, age_us)`` or None.
+
+    With label times, each map takes the newest frame at or before its time (age = label − frame
+    time, µs); a map with no such frame gets age +inf (the events-only path). Without label times
+    (ready input tensors) frames pair one-to-one with the samples, age 0.
+    """
+    if frames_left is None and frames_right is None:
+        if frame_times_us is not None:
+            raise ShapeError("frame_times_us: given without frames_left/frames_right")
+        return None
+    if not isinstance(net, ActiveEventNetPlusFusion):
+        raise ModelSettingsError(f"frames_left/frames_right: {type(net).__name__} takes no frames; "
+                                 "use model='activeeventnet_plus_fusion'")
+    if frames_left is None or frames_right is None:
+        raise ShapeError("frames_left and frames_right: give both or neither")
+    channels = net.settings.frame_channels
+    fl, fr = (frames_to_tensor(f, channels=channels) for f in (frames_left, frames_right))
+    if fl.shape != fr.shape:
+        raise ShapeError(f"frames_left and frames_right must have the same shape, found {tuple(fl.shape)} and "
+                         f"{tuple(fr.shape)}")
+    if tuple(fl.shape[-2:]) != tuple(size):
+        raise ShapeError(f"frames_left: frames of {tuple(fl.shape[-2:])} for events of {tuple(size)} (H, W)")
+    if times_us is None:
+        if frame_times_us is not None:
+            raise ShapeError("frame_times_us: only meaningful with event streams and times_us")
+        if fl.shape[0] != n:
+            raise ShapeError(f"frames_left: {fl.shape[0]} frames for {n} input samples (pair them one-to-one)")
+        return fl, fr, torch.zeros(n)
+    if frame_times_us is None:
+        raise ShapeError("frame_times_us: required with event streams (the time of each frame, µs)")
+    frame_times = np.atleast_1d(np.asarray(frame_times_us, dtype=np.int64))
+    if frame_times.size != fl.shape[0]:
+        raise ShapeError(f"frame_times_us: {frame_times.size} times for {fl.shape[0]} frames")
+    if np.any(np.diff(frame_times) < 0):
+        raise ShapeError("frame_times_us: must be sorted (oldest frame first)")
+    labels = np.atleast_1d(np.asarray(times_us, dtype=np.int64))
+    newest = np.searchsorted(frame_times, labels, side="right") - 1
+    chosen = np.clip(newest, 0, None)
+    age = np.where(newest >= 0, labels - frame_times[chosen], np.inf).astype(np.float32)
+    return fl[chosen], fr[chosen], torch.from_numpy(age)
+
+
 def _pad_hints(x, num_disp):
     """Pad hints like :func:`pad_for_network` pads the inputs, with NaN (no hint) instead of zeros."""
     if x is None:
@@ -142,8 +186,8 @@ def _pad_hints(x, num_disp):
 def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "fp32", device="cpu",
             times_us=None, window_us: int | None = None, max_disp: int | None = None,
             return_confidence: bool = False, batch_size: int = 4, hints=None, hint_confidence=None,
-            guidance=None):
-    """Disparity of the left view with ActiveEventNet or ActiveEventNet+.
+            guidance=None, frames_left=None, frames_right=None, frame_times_us=None):
+    """Disparity of the left view with ActiveEventNet, ActiveEventNet+ or its events + frames fusion.
 
     Parameters
     ----------
@@ -153,7 +197,7 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         event image of :func:`hybridstereo.representations.paper_image`); ActiveEventNet+
         ``[B, T, C, H, W]`` / ``[T, C, H, W]``, bins oldest first. Any H, W: padding to multiples of
         16 (zeros on the top and right, as the public code) and cropping back happen inside.
-    model : {"activeeventnet", "activeeventnet_plus"} or a network instance
+    model : {"activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion"} or a network instance
     weights : str or Path, optional
         A safetensors file; None means the shipped weights of ``model`` (a network instance is then
         used as it is).
@@ -180,6 +224,14 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         Confidence of each hint in [0, 1]; None: 1 for every hint.
     guidance : GuidanceSettings, optional
         Gain ``k``, width ``c``, pooling rule (None: the paper's k = 10, c = 1, confident majority).
+    frames_left, frames_right : uint8 array, shape (H, W), (F, H, W) or (F, H, W, 3), optional
+        APS frames for ``activeeventnet_plus_fusion``. With event streams, each output map takes the
+        newest frame at or before its label time (``frame_times_us``), whatever its age; a map with
+        none, or a frame older than the network's ``max_frame_age_us``, is computed from events
+        alone (exactly the events-only output). With ready input tensors, one frame per sample.
+        None: events only.
+    frame_times_us : int or array of int, shape (F,), optional
+        Time of each frame (µs, the event time base), oldest first; required with event streams.
 
     Returns
     -------
@@ -205,6 +257,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         (lx, rx), batched = _tensor_inputs(left, right, net)
     check_guidance(guidance)
     hx, cx = _hint_inputs(hints, hint_confidence, lx.shape[0], lx.shape[-2:], batched)
+    fx = _frame_inputs(net, frames_left, frames_right, frame_times_us,
+                       times_us if isinstance(left, EventStream) else None, lx.shape[0], lx.shape[-2:])
     device = torch.device(device)
     height, width = lx.shape[-2:]
     was_training = net.training
@@ -227,6 +281,14 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
                              "hint_confidence": None if cx is None else
                              _pad_hints(cx[i:i + batch_size].to(device), net.settings.num_disp),
                              "guidance": guidance}
+                if fx is not None:
+                    frames = []
+                    for f in fx[:2]:
+                        padded, _ = pad_for_network(f[i:i + batch_size].to(device), net.settings.num_disp)
+                        frames.append(padded.contiguous(memory_format=torch.channels_last)
+                                      if precision == "bf16" else padded)
+                    guide.update(frames_left=frames[0], frames_right=frames[1],
+                                 frame_age_us=fx[2][i:i + batch_size].to(device))
                 if isinstance(net, ActiveEventNet):
                     disp, conf = net.disparity_and_confidence(*pair, **guide)
                     confidences.append(conf[:, top:, :width].float().cpu())

@@ -13,11 +13,14 @@ from pathlib import Path
 import torch
 
 from ._errors import MissingWeightsError, WeightsError
+from ._fusion import ActiveEventNetPlusFusion, ActiveEventNetPlusFusionSettings
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
 
-MODELS = {"activeeventnet": ActiveEventNet, "activeeventnet_plus": ActiveEventNetPlus}
-_SETTINGS = {ActiveEventNet: ActiveEventNetSettings, ActiveEventNetPlus: ActiveEventNetPlusSettings}
+MODELS = {"activeeventnet": ActiveEventNet, "activeeventnet_plus": ActiveEventNetPlus,
+          "activeeventnet_plus_fusion": ActiveEventNetPlusFusion}
+_SETTINGS = {ActiveEventNet: ActiveEventNetSettings, ActiveEventNetPlus: ActiveEventNetPlusSettings,
+             ActiveEventNetPlusFusion: ActiveEventNetPlusFusionSettings}
 _CLASS_TO_NAME = {cls: name for name, cls in MODELS.items()}
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 

@@ -131,3 +131,69 @@ def test_frames_to_tensor_shapes_and_normalisation():
         frames_to_tensor(np.zeros((8, 8), np.float32))
     with pytest.raises(ShapeError, match="3-channel frames"):
         frames_to_tensor(np.zeros((2, 8, 8, 3), np.uint8), channels=1)
+
+
+def _stream_pair():
+    from hybridstereo.synthetic import blinking_dot_pair
+
+    return blinking_dot_pair(np.full((32, 64), 4.0, np.float32), duration_us=90_000, rng=2)[:2]
+
+
+@torch.no_grad()
+def test_predict_with_frames_picks_the_newest_frame_and_falls_back_without_one():
+    from hybridstereo.learned import predict
+
+    torch.manual_seed(3)
+    net = randomise_batchnorm(ActiveEventNetPlusFusion(max_disp=48, num_bins=2)).eval()
+    twin = ActiveEventNetPlus(max_disp=48, num_bins=2).eval()
+    twin.load_state_dict(net.state_dict(), strict=False)
+    left, right = _stream_pair()
+    g = np.random.default_rng(0)
+    fl, fr = g.integers(0, 256, (2, 3, 32, 64), dtype=np.uint8)
+    frame_times = [10_000, 50_000, 85_000]
+    labels = [40_000, 60_000, 80_000]
+    kw = dict(model=net, times_us=labels, window_us=20_000)
+    events_only = predict(left, right, **dict(kw, model=twin))
+    assert np.array_equal(predict(left, right, **kw), events_only)  # no frames: the events-only output
+    fused = predict(left, right, frames_left=fl, frames_right=fr, frame_times_us=frame_times, **kw)
+    assert fused.shape == (3, 32, 64) and not np.allclose(fused, events_only)
+    # each label uses the newest frame at or before it (10 ms, 50 ms, 50 ms; the 85 ms frame is the future)
+    for i, (label, frame) in enumerate(zip(labels, (0, 1, 1))):
+        one = predict(left, right, frames_left=fl[frame], frames_right=fr[frame], frame_times_us=frame_times[frame],
+                      **dict(kw, times_us=[label]))
+        np.testing.assert_allclose(one[0], fused[i], atol=1e-5)
+    # a label before every frame is computed from events alone
+    early = predict(left, right, frames_left=fl[2:], frames_right=fr[2:], frame_times_us=[85_000], **kw)
+    assert np.array_equal(early, events_only)
+
+
+def test_predict_frame_errors():
+    from hybridstereo.learned import ActiveEventNet, predict
+
+    net = ActiveEventNetPlusFusion(max_disp=48, num_bins=2).eval()
+    left, right = _stream_pair()
+    frame = np.zeros((32, 64), np.uint8)
+    kw = dict(model=net, times_us=[40_000], window_us=20_000)
+    with pytest.raises(ShapeError, match="frame_times_us: required"):
+        predict(left, right, frames_left=frame, frames_right=frame, **kw)
+    with pytest.raises(ShapeError, match="give both"):
+        predict(left, right, frames_left=frame, frame_times_us=0, **kw)
+    with pytest.raises(ShapeError, match="sorted"):
+        predict(left, right, frames_left=np.stack([frame] * 2), frames_right=np.stack([frame] * 2),
+                frame_times_us=[5, 1], **kw)
+    with pytest.raises(ShapeError, match=r"frames of \(16, 64\)"):
+        predict(left, right, frames_left=frame[:16], frames_right=frame[:16], frame_times_us=0, **kw)
+    with pytest.raises(ModelSettingsError, match="takes no frames"):
+        predict(left, right, model=ActiveEventNet(max_disp=48).eval(), times_us=[40_000], window_us=20_000,
+                frames_left=frame, frames_right=frame, frame_times_us=0)
+
+
+def test_fusion_weights_round_trip(tmp_path):
+    from hybridstereo.learned import load_weights, save_weights
+
+    model = fused_model(modality="events+frames", frame_channels=3)
+    path = save_weights(model, tmp_path / "fusion.safetensors")
+    loaded = load_weights(path)
+    assert type(loaded) is ActiveEventNetPlusFusion and loaded.settings == model.settings
+    for (k, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items()):
+        assert torch.equal(a, b), k
