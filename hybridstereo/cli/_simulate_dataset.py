@@ -14,6 +14,9 @@ def register(subparsers):
     parser.add_argument("--duration", type=float, default=2.0, metavar="SECONDS", help="length of each (default 2 s)")
     parser.add_argument("--no-real-pair", action="store_true",
                         help="leave out the Middlebury motorcycle active recording of the test split")
+    parser.add_argument("--aps-rate", type=float, default=0.0, metavar="HZ",
+                        help="also render grey APS frames at this rate (events + frames training; 30 Hz serves "
+                             "5/10/15 Hz subsampling); default 0 = no frames")
     parser.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPU count)")
     parser.set_defaults(func=run)
     return parser
@@ -23,7 +26,7 @@ def run(args) -> int:
     from ..sim._dataset import DatasetPlan, simulate_dataset
 
     plan = DatasetPlan(n_train=args.train, n_val=args.val, n_test=args.test, duration_s=args.duration,
-                       seed=args.seed, real_pair_in_test=not args.no_real_pair)
+                       seed=args.seed, real_pair_in_test=not args.no_real_pair, aps_rate_hz=args.aps_rate)
     written = simulate_dataset(args.out, plan, workers=args.workers)
     print(f"{args.out}: wrote {len(written)} sequence(s)" + ("" if written else " (all present already)"))
     return 0

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ._errors import SimulationError
-from ._settings import RigSettings, SamplingSettings, SimulationSettings
+from ._settings import APSSettings, RigSettings, SamplingSettings, SimulationSettings
 from ._simulate import Simulator, ideal_calibration, simulation_meta
 
 #: Default chunk written per call of the simulator (a multiple of the 5 ms block).
@@ -85,6 +85,12 @@ class DatasetPlan:
     Middlebury motorcycle pair rendered as an active recording (never used for training).
     ``max_depth`` caps the adaptive scene sampling at ``200 · 2^max_depth`` Hz (default 1.6 kHz)
     so fast scenes stay affordable; ``meta.json`` records how often the cap was reached.
+    ``aps_rate_hz`` > 0 also renders grey APS frames at that rate in every sequence (the real pair
+    included; ``images/<camera>/``, frame k at ``(k + 1) / aps_rate_hz``) for events + frames
+    training; record the highest rate needed (lower rates are subsampled from it at training time,
+    exactly when they divide it: 30 Hz serves 5, 10 and 15 Hz). The frames use their own noise
+    stream, so the events, labels and sequence names are those of the same plan without frames;
+    0 (the default) writes no frames.
     """
 
     n_train: int = 6
@@ -95,6 +101,7 @@ class DatasetPlan:
     real_pair_in_test: bool = True
     rig: RigSettings = dataclasses.field(default_factory=RigSettings)
     max_depth: int = 3
+    aps_rate_hz: float = 0.0
 
     def __post_init__(self):
         for name in ("n_train", "n_val", "n_test"):
@@ -103,6 +110,20 @@ class DatasetPlan:
                 raise SimulationError(f"DatasetPlan.{name} must be a non-negative integer, got {v!r}")
         if not self.duration_s > 0:
             raise SimulationError(f"DatasetPlan.duration_s must be positive, got {self.duration_s!r}")
+        self.aps  # validates aps_rate_hz
+
+    @property
+    def aps(self) -> APSSettings:
+        """APS settings of every sequence (default exposure; no frames when ``aps_rate_hz`` is 0)."""
+        try:
+            rate = float(self.aps_rate_hz)
+        except (TypeError, ValueError):
+            raise SimulationError(f"DatasetPlan.aps_rate_hz must be a number ≥ 0, got {self.aps_rate_hz!r}") from None
+        if not rate >= 0:
+            raise SimulationError(f"DatasetPlan.aps_rate_hz must be ≥ 0 (0 = no frames), got {self.aps_rate_hz!r}")
+        if rate == 0:
+            return APSSettings()
+        return APSSettings(rate_hz=rate, exposure_us=min(APSSettings.exposure_us, 0.5e6 / rate))
 
     def jobs(self) -> list[tuple[str, str, dict]]:
         """(split, sequence name, job description) for every sequence, in a fixed order."""
@@ -122,7 +143,7 @@ class DatasetPlan:
                 seq_seed = int(rng.integers(0, 2**31))
                 settings = SimulationSettings.from_preset(preset, duration_s=self.duration_s, projector=proj,
                                                           light=light, motion=motion, seed=seq_seed, rig=self.rig)
-                settings = settings.replace(sampling=SamplingSettings(max_depth=self.max_depth))
+                settings = settings.replace(sampling=SamplingSettings(max_depth=self.max_depth), aps=self.aps)
                 jobs.append((split, sequence_name(settings), {"settings": settings}))
                 n += 1
         if self.real_pair_in_test:
@@ -130,7 +151,8 @@ class DatasetPlan:
                                                                   "duration_s": min(self.duration_s, 1.0),
                                                                   "seed": self.seed, "width": self.rig.width,
                                                                   "distortion": (self.rig.distortion_left,
-                                                                                 self.rig.distortion_right)}))
+                                                                                 self.rig.distortion_right),
+                                                                  "aps": self.aps}))
         return jobs
 
 
@@ -146,6 +168,8 @@ def _run_job(seq_dir: str, job: dict, split: str, threads: int) -> dict:
         dl, dr = job.get("distortion", (None, None))
         if dl is not None or dr is not None:  # the plan's lenses on the pair's rig
             settings = settings.replace(rig=dataclasses.replace(settings.rig, distortion_left=dl, distortion_right=dr))
+        if job.get("aps") is not None:
+            settings = settings.replace(aps=job["aps"])
         source = stereo_pair_source(settings)
     else:
         settings = job["settings"]

@@ -123,3 +123,28 @@ def test_dataset_plan_lenses_reach_every_sequence(tmp_path):
     seq = open_sequence(seq_dir)
     assert not seq.meta["rectified"] and not seq.calibration.is_rectified
     np.testing.assert_allclose(seq.calibration.dist_right, lens + (0.0,))
+
+
+def test_dataset_plan_aps_frames_leave_the_events_unchanged(tmp_path):
+    rig = RigSettings(width=48, height=36, focal_px=340.608 * 48 / 346)
+    common = dict(n_train=1, n_val=0, n_test=0, duration_s=0.2, seed=3, real_pair_in_test=False, rig=rig)
+    (plain,) = simulate_dataset(tmp_path / "plain", DatasetPlan(**common), workers=1, progress=False)
+    (framed,) = simulate_dataset(tmp_path / "framed", DatasetPlan(**common, aps_rate_hz=15.0), workers=1,
+                                 progress=False)
+    a, b = open_sequence(plain), open_sequence(framed)
+    assert a.frames("left") == [] and a.meta["settings"]["aps"]["rate_hz"] == 0.0
+    assert b.events("left").equals(a.events("left")) and b.events("right").equals(a.events("right"))
+    np.testing.assert_array_equal(a.label_times_us, b.label_times_us)
+    frames = b.frames("left")
+    assert [t for t, _ in frames] == [66_667, 133_333, 200_000]
+    assert frames[0][1].dtype == np.uint8 and frames[0][1].shape == (36, 48) and len(b.frames("right")) == 3
+    with pytest.raises(Exception, match="aps_rate_hz"):
+        DatasetPlan(aps_rate_hz=-1.0)
+
+
+def test_cli_simulate_dataset_aps_rate(tmp_path):
+    rc = main(["simulate-dataset", "--out", str(tmp_path), "--train", "0", "--val", "1", "--test", "0",
+               "--duration", "0.1", "--no-real-pair", "--aps-rate", "20", "--workers", "1"])
+    assert rc == 0
+    (seq_dir,) = list((tmp_path / "val").iterdir())
+    assert [t for t, _ in open_sequence(seq_dir).frames("right")] == [50_000, 100_000]
