@@ -1,4 +1,4 @@
-"""``hybridstereo train``: train ActiveEventNet / ActiveEventNet+ on a dataset folder (resumable)."""
+"""``hybridstereo train``: train ActiveEventNet / ActiveEventNet+ / the events + frames fusion on a dataset folder (resumable)."""
 
 from __future__ import annotations
 
@@ -14,13 +14,20 @@ def _crop_schedule(text: str):
 
 
 def register(subparsers):
-    p = subparsers.add_parser("train", help="train ActiveEventNet(+) on DIR/{train,val} (resumes from OUT)",
+    p = subparsers.add_parser("train", help="train ActiveEventNet(+) or its events + frames fusion on DIR/{train,val} "
+                                            "(resumes from OUT)",
                               description="Train with the paper's loss and schedule; resumes from OUT/checkpoint.pt. "
                                           "Multi-process: torchrun --nproc-per-node N -m hybridstereo train ...")
     p.add_argument("--data", required=True, metavar="DIR", help="dataset root written by simulate-dataset")
     p.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder (checkpoint, metrics.csv, best.safetensors)")
     p.add_argument("--cache", default=None, metavar="DIR", help="precomputed representations (default DIR/.cache/...)")
-    p.add_argument("--model", default="activeeventnet", choices=["activeeventnet", "activeeventnet_plus"])
+    p.add_argument("--model", default="activeeventnet",
+                   choices=["activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion"])
+    p.add_argument("--modality", default=None, choices=["events", "frames", "events+frames"],
+                   help="inputs of activeeventnet_plus_fusion (default: events+frames for it, events otherwise)")
+    p.add_argument("--frame-rate", type=float, default=None, metavar="HZ",
+                   help="APS rate the dataset's frames are subsampled to (default 15 when the modality uses "
+                        "frames; the dataset needs frames: simulate-dataset --aps-rate)")
     p.add_argument("--max-disp", type=int, default=192)
     p.add_argument("--cost-volume", default="dynamic", choices=["dynamic", "attention", "concat", "correlation"])
     p.add_argument("--conv", default="mobilenet", choices=["mobilenet", "standard"])
@@ -52,8 +59,11 @@ def run(args) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    modality = args.modality or ("events+frames" if args.model == "activeeventnet_plus_fusion" else "events")
+    frame_rate = args.frame_rate if args.frame_rate is not None else (0.0 if modality == "events" else 15.0)
     settings = TrainSettings(
-        model=args.model, max_disp=args.max_disp, cost_volume=args.cost_volume, conv=args.conv,
+        model=args.model, modality=modality, frame_rate_hz=frame_rate, max_disp=args.max_disp,
+        cost_volume=args.cost_volume, conv=args.conv,
         temporal_cell=args.temporal_cell, num_bins=args.num_bins, representation=args.representation,
         window_us=args.window_us, batch_size=args.batch_size, lr=args.lr, epochs=args.epochs,
         lr_milestones=tuple(int(v) for v in args.lr_milestones.split(",") if v),

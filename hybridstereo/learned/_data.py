@@ -10,6 +10,11 @@
     representation of :mod:`hybridstereo.representations`.
 ``disparity.npy``
     ``[N, H, W]`` float32, NaN invalid.
+``frames_left.npy``, ``frames_right.npy``, ``frame_age_us.npy``
+    Only with ``frame_rate_hz`` > 0 (events + frames training): per sample the newest APS frame
+    pair at or before the label time among the frames kept at that rate
+    (:func:`~hybridstereo.learned._frames.subsample_frames`), uint8 ``[N, H, W]`` (zeros where
+    none exists yet), and its age, float32 ``[N]`` µs (+inf where none exists yet).
 ``index.json``
     The settings, and per sample its sequence and label time.
 
@@ -28,6 +33,7 @@ import numpy as np
 import torch
 
 from ._errors import ModelSettingsError
+from ._frames import select_frames
 
 @contextlib.contextmanager
 def keep_torch_threads():
@@ -68,8 +74,12 @@ def _representation(name, stream, ends, window_us):
 
 
 def precompute_split(dataset_root, split: str, cache_dir, *, window_us: int, num_bins: int = 1,
-                     representation: str = "paper_image") -> Path:
+                     representation: str = "paper_image", frame_rate_hz: float = 0.0) -> Path:
     """Precompute ``dataset_root/<split>`` into ``cache_dir/<split>`` (skipped when already complete).
+
+    ``frame_rate_hz`` > 0 also stores each sample's APS frame pair at that rate (see the module
+    docstring); every sequence must then hold frames (else
+    :class:`~hybridstereo.learned._frames.MissingFramesError`).
 
     Returns
     -------
@@ -78,13 +88,17 @@ def precompute_split(dataset_root, split: str, cache_dir, *, window_us: int, num
     """
     with keep_torch_threads():
         return _precompute_split(dataset_root, split, cache_dir, window_us=window_us, num_bins=num_bins,
-                                 representation=representation)
+                                 representation=representation, frame_rate_hz=frame_rate_hz)
 
 
-def _precompute_split(dataset_root, split, cache_dir, *, window_us, num_bins, representation):
+def _precompute_split(dataset_root, split, cache_dir, *, window_us, num_bins, representation, frame_rate_hz):
     src = Path(dataset_root) / split
     out = Path(cache_dir) / split
     settings = {"window_us": int(window_us), "num_bins": int(num_bins), "representation": representation}
+    if not (isinstance(frame_rate_hz, (int, float)) and frame_rate_hz >= 0):
+        raise ModelSettingsError(f"frame_rate_hz must be a number ≥ 0 (0 = no frames), got {frame_rate_hz!r}")
+    if frame_rate_hz > 0:  # only then: caches written before frames existed keep their key
+        settings["frame_rate_hz"] = float(frame_rate_hz)
     index_path = out / "index.json"
     if index_path.is_file() and json.loads(index_path.read_text())["settings"] == settings:
         return out  # a complete cache needs neither the dataset nor its readers (h5py, OpenCV)
@@ -94,6 +108,7 @@ def _precompute_split(dataset_root, split, cache_dir, *, window_us, num_bins, re
     if not sequences:
         raise FileNotFoundError(f"{src}: no sequence folders (write a dataset with `hybridstereo simulate-dataset`)")
     lefts, rights, disps, samples = [], [], [], []
+    frames = {"frames_left": [], "frames_right": [], "frame_age_us": []}
     for seq_dir in sequences:
         seq = open_sequence(seq_dir)
         times = seq.label_times_us
@@ -112,8 +127,18 @@ def _precompute_split(dataset_root, split, cache_dir, *, window_us, num_bins, re
         rights.append(per_camera[1])
         disps.append(np.stack([seq.disparity(i) for i in keep]).astype(np.float32))
         samples += [{"sequence": seq_dir.name, "t_us": int(times[i])} for i in keep]
+        if frame_rate_hz > 0:
+            ages = []
+            for camera in ("left", "right"):
+                images, age = select_frames(seq, camera, times[keep], frame_rate_hz, where=str(seq_dir))
+                frames[f"frames_{camera}"].append(images)
+                ages.append(age)
+            frames["frame_age_us"].append(np.maximum(*ages))  # the older of the two (they are taken together)
     out.mkdir(parents=True, exist_ok=True)
-    for name, parts in (("left", lefts), ("right", rights), ("disparity", disps)):
+    arrays = [("left", lefts), ("right", rights), ("disparity", disps)]
+    if frame_rate_hz > 0:
+        arrays += list(frames.items())
+    for name, parts in arrays:
         tmp = out / f".{name}.tmp.npy"
         np.save(tmp, np.concatenate(parts))
         tmp.replace(out / f"{name}.npy")
@@ -125,7 +150,10 @@ class CachedSplit:
     """Memory-mapped samples of one precomputed split.
 
     ``sample(i, crop=(h, w) or None, offset=(y0, x0))`` returns ``left``, ``right``
-    (``[T, C, h, w]`` float32, the network's input) and ``disparity`` (``[h, w]`` float32, NaN invalid).
+    (``[T, C, h, w]`` float32, the network's input) and ``disparity`` (``[h, w]`` float32, NaN invalid);
+    a cache with frames (:attr:`has_frames`) adds ``frames_left``, ``frames_right`` (``[1, h, w]``
+    float32, normalised by :func:`~hybridstereo.learned.frames_to_tensor`) and ``frame_age_us``
+    (0-d float32 tensor, µs; +inf where no frame exists yet).
     """
 
     def __init__(self, folder):
@@ -139,6 +167,11 @@ class CachedSplit:
         self.right = np.load(folder / "right.npy", mmap_mode="r")
         self.disparity = np.load(folder / "disparity.npy", mmap_mode="r")
         self.paper = self.settings["representation"] == "paper_image"
+        self.has_frames = float(self.settings.get("frame_rate_hz", 0.0)) > 0
+        if self.has_frames:
+            self.frames_left = np.load(folder / "frames_left.npy", mmap_mode="r")
+            self.frames_right = np.load(folder / "frames_right.npy", mmap_mode="r")
+            self.frame_age_us = np.load(folder / "frame_age_us.npy")
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -162,5 +195,11 @@ class CachedSplit:
         y0, x0 = offset
         h, w = crop if crop is not None else self.size
         window = (..., slice(y0, y0 + h), slice(x0, x0 + w))
-        return (self._decode(self.left[i][window]), self._decode(self.right[i][window]),
-                torch.from_numpy(np.array(self.disparity[i][window], dtype=np.float32)))
+        out = (self._decode(self.left[i][window]), self._decode(self.right[i][window]),
+               torch.from_numpy(np.array(self.disparity[i][window], dtype=np.float32)))
+        if not self.has_frames:
+            return out
+        from ._fusion import frames_to_tensor
+
+        fl, fr = (frames_to_tensor(np.array(f[i][window]))[0] for f in (self.frames_left, self.frames_right))
+        return (*out, fl, fr, torch.tensor(float(self.frame_age_us[i]), dtype=torch.float32))

@@ -1,4 +1,5 @@
-"""Training of ActiveEventNet / ActiveEventNet+ (the paper's recipe, engineered for a small CPU budget).
+"""Training of ActiveEventNet / ActiveEventNet+ / its events + frames fusion (the paper's recipe, engineered
+for a small CPU budget).
 
 Loss: ``Σ_n w_n · SmoothL1(pred_n, gt)`` over pixels with finite ``0 < gt < max_disp``, stage weights
 0.5/0.5/0.7/1.0. Adam(0.9, 0.999), lr 1e-3 halved at epochs 10, 12, 14, 16. Random crops whose size
@@ -7,6 +8,12 @@ function of ``(seed, step)``, so a run stopped and resumed from its checkpoint (
 torch RNG state, step) continues exactly as the uninterrupted run. Multi-process data parallelism
 through ``torchrun`` (DistributedDataParallel; gloo on CPU, nccl on GPU): each rank takes its share
 of the global batch, rank 0 writes checkpoints, the CSV log and ``best.safetensors``.
+
+Events + frames (``model="activeeventnet_plus_fusion"``): ``modality`` picks events, frames or both
+and ``frame_rate_hz`` the APS rate the frames are subsampled to; each sample takes the newest kept
+frame pair at or before its label (cropped like the events, normalised by
+:func:`~hybridstereo.learned.frames_to_tensor`) and its age. Samples before the first frame train
+the events-only path (``"events+frames"``) or are left out (``"frames"``).
 """
 
 from __future__ import annotations
@@ -26,10 +33,12 @@ import torch.nn.functional as F
 
 from ._data import CachedSplit, precompute_split
 from ._errors import ModelSettingsError
+from ._fusion import MODALITIES, ActiveEventNetPlusFusion
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._predict import pad_for_network
 from ._weights import save_weights
 
+TRAINABLE = ("activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion")
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.safetensors"
 METRICS = "metrics.csv"
@@ -41,9 +50,14 @@ class TrainSettings:
 
     Attributes
     ----------
-    model : {"activeeventnet", "activeeventnet_plus"}
+    model : {"activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion"}
     max_disp, cost_volume, conv, temporal_cell, num_bins
-        Network settings (``num_bins`` only for ActiveEventNet+; ActiveEventNet uses one bin).
+        Network settings (``num_bins`` for ActiveEventNet+ and the fusion; ActiveEventNet uses one bin).
+    modality : {"events", "frames", "events+frames"}
+        Inputs of ``activeeventnet_plus_fusion`` (the other models take ``"events"`` only).
+    frame_rate_hz : float
+        APS frame rate the dataset's frames are subsampled to (> 0 exactly when the modality uses
+        frames; the dataset must hold frames at this rate or a multiple of it).
     representation : str
         ``"paper_image"`` or a function name of :mod:`hybridstereo.representations`.
     window_us : int or None
@@ -72,6 +86,8 @@ class TrainSettings:
     conv: str = "mobilenet"
     temporal_cell: str = "etc"
     num_bins: int = 3
+    modality: str = "events"
+    frame_rate_hz: float = 0.0
     representation: str = "paper_image"
     window_us: int | None = None
     batch_size: int = 4
@@ -88,8 +104,20 @@ class TrainSettings:
     checkpoint_every_s: float = 60.0
 
     def __post_init__(self):
-        if self.model not in ("activeeventnet", "activeeventnet_plus"):
-            raise ModelSettingsError(f"model must be 'activeeventnet' or 'activeeventnet_plus', got {self.model!r}")
+        if self.model not in TRAINABLE:
+            raise ModelSettingsError(f"model must be one of {', '.join(TRAINABLE)}, got {self.model!r}")
+        if self.modality not in MODALITIES:
+            raise ModelSettingsError(f"modality must be one of {', '.join(MODALITIES)}, got {self.modality!r}")
+        if self.modality != "events" and self.model != "activeeventnet_plus_fusion":
+            raise ModelSettingsError(f"modality {self.modality!r} needs model='activeeventnet_plus_fusion', "
+                                     f"got model={self.model!r}")
+        if not (isinstance(self.frame_rate_hz, (int, float)) and self.frame_rate_hz >= 0):
+            raise ModelSettingsError(f"frame_rate_hz must be a number ≥ 0, got {self.frame_rate_hz!r}")
+        if (self.frame_rate_hz > 0) != self.uses_frames:
+            raise ModelSettingsError(
+                f"frame_rate_hz must be > 0 exactly when the modality uses frames; got modality "
+                f"{self.modality!r} with frame_rate_hz={self.frame_rate_hz!r}"
+                + (" (set frame_rate_hz, e.g. 15)" if self.uses_frames else " (set frame_rate_hz=0)"))
         if self.precision not in ("fp32", "bf16"):
             raise ModelSettingsError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
         for name in ("batch_size", "epochs", "val_every", "val_max_samples"):
@@ -109,7 +137,11 @@ class TrainSettings:
 
     @property
     def bins(self) -> int:
-        return self.num_bins if self.model == "activeeventnet_plus" else 1
+        return 1 if self.model == "activeeventnet" else self.num_bins
+
+    @property
+    def uses_frames(self) -> bool:
+        return self.modality != "events"
 
     def build_model(self, in_channels: int = 3):
         """A freshly initialised network (weights from ``seed``, global RNG untouched)."""
@@ -118,6 +150,9 @@ class TrainSettings:
             torch.manual_seed(self.seed)
             if self.model == "activeeventnet":
                 return ActiveEventNet(**common)
+            if self.model == "activeeventnet_plus_fusion":
+                return ActiveEventNetPlusFusion(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins,
+                                                modality=self.modality)
             return ActiveEventNetPlus(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins)
 
     def to_json(self) -> str:
@@ -169,11 +204,34 @@ def _crop_at(settings: TrainSettings, step: int, frame: tuple[int, int], min_wid
     return h, w
 
 
-def _batch(split: CachedSplit, settings: TrainSettings, step: int, rank: int, world: int, min_width: int):
-    n = len(split)
+def _usable(split: CachedSplit, settings: TrainSettings) -> np.ndarray:
+    """Sample indices training draws from: all, less those with no frame yet for ``modality="frames"``."""
+    if settings.uses_frames and not split.has_frames:
+        raise ModelSettingsError(f"modality {settings.modality!r}: the cache holds no frames (precompute the "
+                                 f"split with frame_rate_hz={settings.frame_rate_hz})")
+    if settings.modality == "frames":
+        usable = np.flatnonzero(np.isfinite(split.frame_age_us))
+        if usable.size == 0:
+            raise ModelSettingsError("modality 'frames': no sample has a frame at or before its label time")
+        return usable
+    return np.arange(len(split))
+
+
+def _frame_inputs(parts):
+    """``(frames_left, frames_right, frame_age_us)`` of a list of samples, as the model's keyword arguments."""
+    if len(parts[0]) == 3:
+        return {}
+    fl, fr, age = (torch.stack(x) for x in list(zip(*parts))[3:])
+    return {"frames_left": fl, "frames_right": fr, "frame_age_us": age}
+
+
+def _batch(split: CachedSplit, settings: TrainSettings, step: int, rank: int, world: int, min_width: int,
+           usable: np.ndarray | None = None):
+    usable = np.arange(len(split)) if usable is None else usable
+    n = len(usable)
     per_epoch = max(1, n // settings.batch_size)
     epoch, j = divmod(step, per_epoch)
-    order = np.random.default_rng([settings.seed, epoch]).permutation(n)
+    order = usable[np.random.default_rng([settings.seed, epoch]).permutation(n)]
     ids = np.resize(order, per_epoch * settings.batch_size)[j * settings.batch_size:(j + 1) * settings.batch_size]
     crop = _crop_at(settings, step, split.size, min_width)
     offsets_rng = np.random.default_rng([settings.seed, epoch, j, 1])
@@ -181,10 +239,10 @@ def _batch(split: CachedSplit, settings: TrainSettings, step: int, rank: int, wo
                 int(offsets_rng.integers(0, split.size[1] - crop[1] + 1))) for _ in ids]
     mine = list(zip(ids, offsets))[rank::world]
     parts = [split.sample(int(i), crop=crop, offset=o) for i, o in mine]
-    left, right, gt = (torch.stack(x) for x in zip(*parts))
+    left, right, gt = (torch.stack(x) for x in list(zip(*parts))[:3])
     if settings.model == "activeeventnet":
         left, right = left[:, 0], right[:, 0]
-    return left, right, gt, epoch, crop
+    return left, right, gt, epoch, crop, _frame_inputs(parts) if settings.uses_frames else {}
 
 
 def _lr(settings: TrainSettings, epoch: int) -> float:
@@ -196,15 +254,22 @@ def evaluate_split(model, split: CachedSplit, settings: TrainSettings, device) -
     """Mean per-frame EPE over finite ``0 < gt < max_disp`` on (a spaced subset of) ``split``."""
     was_training = model.training
     model.eval()
-    ids = np.unique(np.linspace(0, len(split) - 1, min(len(split), settings.val_max_samples)).round().astype(int))
+    usable = _usable(split, settings)
+    ids = usable[np.unique(np.linspace(0, len(usable) - 1, min(len(usable), settings.val_max_samples)).round()
+                           .astype(int))]
     errors = []
     for i in ids:
-        left, right, gt = split.sample(int(i))
+        parts = split.sample(int(i))
+        left, right, gt = parts[:3]
         if settings.model == "activeeventnet":
             left, right = left[0], right[0]
         lp, top = pad_for_network(left[None].to(device), model.settings.num_disp)
         rp, _ = pad_for_network(right[None].to(device), model.settings.num_disp)
-        pred = model(lp, rp)[0, top:, :gt.shape[1]].float().cpu()
+        frames = {}
+        if settings.uses_frames:
+            frames = {k: (pad_for_network(v.to(device), model.settings.num_disp)[0] if v.ndim > 1 else v.to(device))
+                      for k, v in _frame_inputs([parts]).items()}
+        pred = model(lp, rp, **frames)[0, top:, :gt.shape[1]].float().cpu()
         mask = torch.isfinite(gt) & (gt > 0) & (gt < settings.max_disp)
         if mask.any():
             errors.append(float((pred[mask] - gt[mask]).abs().mean()))
@@ -244,7 +309,8 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
         ``weights_only=True``), ``metrics.csv``, ``best.safetensors`` (lowest validation EPE),
         ``settings.json``.
     cache_dir : path, optional
-        Precomputed representations (default ``dataset_root/.cache/<representation>-w<window>-T<bins>``).
+        Precomputed representations (default ``dataset_root/.cache/<representation>-w<window>-T<bins>``,
+        with ``-F<frame rate>`` when the modality uses frames).
     budget_steps, budget_minutes : optional
         Stop this run after so many steps / minutes (a checkpoint is written); the run can be resumed.
     device : str
@@ -265,12 +331,13 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     window_us = settings.window_us or _default_window(dataset_root)
+    frame_key = f"-F{settings.frame_rate_hz:g}" if settings.uses_frames else ""
     cache = Path(cache_dir) if cache_dir else (Path(dataset_root) / ".cache" /
-                                               f"{settings.representation}-w{window_us}-T{settings.bins}")
+                                               f"{settings.representation}-w{window_us}-T{settings.bins}{frame_key}")
     if rank == 0:
         for split in ("train", "val"):
             precompute_split(dataset_root, split, cache, window_us=window_us, num_bins=settings.bins,
-                             representation=settings.representation)
+                             representation=settings.representation, frame_rate_hz=settings.frame_rate_hz)
     if distributed:
         torch.distributed.barrier()
     train_split, val_split = CachedSplit(cache / "train"), CachedSplit(cache / "val")
@@ -289,8 +356,11 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
         step, best = int(ckpt["step"]), float(ckpt["best_val_epe"])
     if rank == 0:
         (out / "settings.json").write_text(settings.to_json())
-    net = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
-    per_epoch = max(1, len(train_split) // settings.batch_size)
+    # the fusion leaves a branch unused (events-only or frames-only modality; a batch with no fresh frame)
+    net = (torch.nn.parallel.DistributedDataParallel(
+        model, find_unused_parameters=settings.model == "activeeventnet_plus_fusion") if distributed else model)
+    usable = _usable(train_split, settings)
+    per_epoch = max(1, len(usable) // settings.batch_size)
     total = settings.epochs * per_epoch
     stop_at = total if budget_steps is None else min(total, step + budget_steps)
     t_start = last_ckpt = time.monotonic()
@@ -315,12 +385,13 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
             if budget_minutes is not None and (time.monotonic() - t_start) / 60 >= budget_minutes:
                 break
             t0 = time.monotonic()
-            left, right, gt, epoch, crop = _batch(train_split, settings, step, rank, world, min_width)
+            left, right, gt, epoch, crop, frames = _batch(train_split, settings, step, rank, world, min_width, usable)
             lr = _lr(settings, epoch)
             for group in optimizer.param_groups:
                 group["lr"] = lr
             with autocast:
-                preds = net(left.to(device), right.to(device), stages="all")
+                preds = net(left.to(device), right.to(device), stages="all",
+                            **{k: v.to(device) for k, v in frames.items()})
             loss, stages = paper_loss(preds, gt.to(device), max_disp=settings.max_disp,
                                       weights=settings.stage_weights)
             optimizer.zero_grad(set_to_none=True)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from hybridstereo.io.dataset import SequenceWriter
+from hybridstereo.io.dataset import SequenceWriter, open_sequence
 from hybridstereo.learned import ModelSettingsError, load_weights
 from hybridstereo.learned._data import CachedSplit, precompute_split
 from hybridstereo.learned._train import TrainSettings, paper_loss, parse_budget, train
@@ -154,3 +154,116 @@ def test_other_representations_are_cached_as_float16(dataset, tmp_path):
     assert torch.allclose(split.sample(0)[0], torch.from_numpy(expected.astype(np.float16).astype(np.float32)))
     with pytest.raises(ModelSettingsError, match="representation"):
         precompute_split(dataset, "val", tmp_path / "x", window_us=PERIOD_US, representation="_private")
+
+
+# ---------------------------------------------------------------- events + frames (issue 8)
+FRAME_TIMES_US = (30_000, 40_000, 50_000, 60_000)  # recorded at 100 Hz from 30 ms on
+
+
+def _write_framed_sequence(folder, seed, disparity_px):
+    _write_sequence(folder, seed, disparity_px)
+    rng = np.random.default_rng(seed)
+    d = int(disparity_px)
+    with SequenceWriter(folder, width=WIDTH, height=HEIGHT, overwrite=True) as w:  # same events, plus frames
+        src = open_sequence(folder)
+        left, right = src.events("left"), src.events("right")
+        w.append_events("left", left)
+        w.append_events("right", right)
+        for i, t in enumerate(src.label_times_us):
+            w.add_disparity(int(t), src.disparity(i))
+        for t in FRAME_TIMES_US:
+            texture = rng.integers(0, 256, (HEIGHT, WIDTH + d), dtype=np.uint8)
+            w.add_frame("left", t, texture[:, d:])  # left x sees right x - d
+            w.add_frame("right", t, texture[:, :WIDTH])
+
+
+@pytest.fixture(scope="module")
+def framed_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("framed")
+    _write_framed_sequence(root / "train" / "seq_a", 1, 4.0)
+    _write_framed_sequence(root / "train" / "seq_b", 2, 6.0)
+    _write_framed_sequence(root / "val" / "seq_c", 3, 5.0)
+    return root
+
+
+def test_precompute_stores_the_newest_frame_at_the_frame_rate(framed_dataset, dataset, tmp_path):
+    from hybridstereo.learned import frames_to_tensor
+    from hybridstereo.learned._frames import MissingFramesError
+
+    split = CachedSplit(precompute_split(framed_dataset, "train", tmp_path, window_us=PERIOD_US, num_bins=2,
+                                         frame_rate_hz=50.0))
+    assert split.has_frames and split.settings["frame_rate_hz"] == 50.0
+    assert split.frames_left.dtype == np.uint8 and split.frames_left.shape == (len(split), HEIGHT, WIDTH)
+    # 50 Hz keeps the last frame of each 20 ms period: 40 and 60 ms; labels at 20..60 ms
+    seq_a = [k for k, s in enumerate(split.samples) if s["sequence"] == "seq_a"]
+    assert [split.samples[k]["t_us"] for k in seq_a] == [20_000, 30_000, 40_000, 50_000, 60_000]
+    np.testing.assert_array_equal(split.frame_age_us[seq_a], [np.inf, np.inf, 0, 10_000, 0])
+    recorded = dict(open_sequence(framed_dataset / "train" / "seq_a").frames("right"))
+    np.testing.assert_array_equal(split.frames_right[seq_a[3]], recorded[40_000])
+    assert not split.frames_left[seq_a[0]].any()  # no frame yet: zeros (and age inf)
+    parts = split.sample(seq_a[3], crop=(32, 48), offset=(8, 16))
+    assert len(parts) == 6 and parts[3].shape == parts[4].shape == (1, 32, 48) and float(parts[5]) == 10_000
+    torch.testing.assert_close(parts[4], frames_to_tensor(recorded[40_000][8:40, 16:64])[0])
+    assert len(CachedSplit(precompute_split(framed_dataset, "train", tmp_path / "ev", window_us=PERIOD_US))
+               .sample(0)) == 3  # no frames asked for: the events-only return
+    with pytest.raises(MissingFramesError, match="--aps-rate"):
+        precompute_split(dataset, "val", tmp_path / "none", window_us=PERIOD_US, frame_rate_hz=50.0)
+    with pytest.raises(ModelSettingsError, match="above the recorded"):
+        precompute_split(framed_dataset, "val", tmp_path / "fast", window_us=PERIOD_US, frame_rate_hz=200.0)
+
+
+def fused(**kwargs):
+    return tiny(**{"model": "activeeventnet_plus_fusion", "num_bins": 2, "window_us": PERIOD_US,
+                   "frame_rate_hz": 50.0, **kwargs})
+
+
+@pytest.mark.parametrize("modality", ["events", "frames", "events+frames"])
+def test_fusion_trains_for_each_modality(framed_dataset, tmp_path, modality):
+    settings = fused(modality=modality, frame_rate_hz=0.0 if modality == "events" else 50.0)
+    summary = train(settings, framed_dataset, tmp_path / "run", budget_steps=2, progress=False)
+    assert summary["step"] == 2 and np.isfinite(summary["last_loss"]) and np.isfinite(summary["best_val_epe"])
+    best = load_weights(tmp_path / "run" / "best.safetensors")
+    assert type(best).__name__ == "ActiveEventNetPlusFusion" and best.settings.modality == modality
+    assert summary["cache_dir"].endswith("-F50" if modality != "events" else "-T2")
+
+
+def test_fusion_resume_is_bit_exact_and_frames_matter(framed_dataset, tmp_path):
+    settings = fused(modality="events+frames")
+    cache = tmp_path / "cache"
+    train(settings, framed_dataset, tmp_path / "split", cache_dir=cache, budget_steps=2, progress=False)
+    train(settings, framed_dataset, tmp_path / "split", cache_dir=cache, budget_steps=2, progress=False)
+    train(settings, framed_dataset, tmp_path / "straight", cache_dir=cache, budget_steps=4, progress=False)
+    a = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
+    assert a["step"] == b["step"] == 4
+    for k in b["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+    assert any(k.startswith("frame_") and not torch.equal(b["model"][k], v)  # the frame branch was trained
+               for k, v in fused(modality="events+frames").build_model().state_dict().items()
+               if v.is_floating_point())
+
+
+def test_fusion_settings_validation():
+    with pytest.raises(ModelSettingsError, match="frame_rate_hz"):
+        fused(modality="frames", frame_rate_hz=0.0)
+    with pytest.raises(ModelSettingsError, match="frame_rate_hz"):
+        fused(modality="events")  # frames at 50 Hz that the modality would never use
+    with pytest.raises(ModelSettingsError, match="activeeventnet_plus_fusion"):
+        tiny(model="activeeventnet_plus", modality="events+frames", frame_rate_hz=15.0)
+    with pytest.raises(ModelSettingsError, match="modality"):
+        fused(modality="rgb")
+    assert TrainSettings.from_json(fused(modality="frames").to_json()) == fused(modality="frames")
+    assert TrainSettings().modality == "events" and TrainSettings().frame_rate_hz == 0.0
+
+
+def test_cli_trains_the_fusion_with_modality_and_frame_rate(framed_dataset, tmp_path):
+    from hybridstereo.cli import main
+
+    out = tmp_path / "cli"
+    rc = main(["train", "--data", str(framed_dataset), "--out", str(out), "--model", "activeeventnet_plus_fusion",
+               "--modality", "frames", "--frame-rate", "50", "--num-bins", "2", "--max-disp", "16",
+               "--batch-size", "2", "--crop-schedule", "0:32x48", "--val-every", "1", "--val-samples", "1",
+               "--budget", "1steps", "--window-us", str(PERIOD_US)])
+    assert rc == 0
+    saved = json.loads((out / "settings.json").read_text())
+    assert saved["modality"] == "frames" and saved["frame_rate_hz"] == 50.0
