@@ -13,7 +13,8 @@ def register(subparsers):
     p.add_argument("--methods", default="sgbm,census_pattern",
                    help=f"comma-separated, from: {','.join(METHOD_NAMES)} (census = census SGM on count images, "
                         "census_pattern = on lock-in pattern images; sgm_recon = SGBM on reconstructions; "
-                        "*_guided = the network guided by census_pattern's answers)")
+                        "*_guided = the network guided by census_pattern's answers; activeeventnet_plus_fusion = "
+                        "events + APS frames, see --modality/--frame-rate)")
     p.add_argument("--out", required=True, help="output folder (reruns resume from out/partial)")
     p.add_argument("--split", default="test", help="split sub-folder when the dataset has one (default: test)")
     p.add_argument("--paper-variant", choices=("real", "sim"), default=None,
@@ -24,6 +25,11 @@ def register(subparsers):
                    help=f"search range of the classical matchers in px (default {CLASSICAL_MAX_DISP})")
     p.add_argument("--weights", action="append", default=[], metavar="MODEL=PATH",
                    help="weights file for a learned method (default: the shipped weights)")
+    p.add_argument("--modality", choices=("events", "frames", "events+frames"), default=None,
+                   help="inputs of activeeventnet_plus_fusion (default: what its weights were trained for)")
+    p.add_argument("--frame-rate", type=float, default=None, metavar="HZ",
+                   help="APS rate activeeventnet_plus_fusion's frames are subsampled to (default: the training "
+                        "run's, else 15)")
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     p.add_argument("--device", default="cpu")
     p.add_argument("--figures", default="", help="comma-separated label indices to draw per sequence")
@@ -41,7 +47,8 @@ def run(args) -> int:
 
     weights = dict(item.split("=", 1) for item in args.weights)
     methods = [make_method(name.strip(), max_disp=args.max_disp, weights=weights.get(name.strip()),
-                           precision=args.precision, device=args.device)
+                           precision=args.precision, device=args.device, modality=args.modality,
+                           frame_rate_hz=args.frame_rate)
                for name in args.methods.split(",") if name.strip()]
     figure_labels = tuple(int(i) for i in args.figures.split(",") if i.strip())
     settings = EvalSettings(window_us=args.window_us, max_labels=args.max_labels)

@@ -3,7 +3,8 @@
 Every method reads, causally, the events it needs before the label time from the
 recording (the bin itself, plus history for the projector phase, the
 reconstruction or the temporal network) and returns float32 ``[H, W]`` disparity
-with NaN where it gives no answer.
+with NaN where it gives no answer. The events + frames network also reads the newest APS
+frame pair at or before the label time (``recording.frames(camera)``, at a chosen frame rate).
 """
 
 from __future__ import annotations
@@ -114,13 +115,118 @@ def _learned(model: str, *, weights=None, precision: str = "fp32", device: str =
                         num_bins=num_bins, parameters=n_params, device=str(device))
 
 
+@dataclasses.dataclass
+class FramedStreamMethod(StreamMethod):
+    """A :class:`StreamMethod` that also sees APS frames: ``run(left, right, t_us, window_us, meta, frames)``.
+
+    ``frames`` is ``(left uint8 [H, W], right uint8 [H, W], age_us)`` — the newest pair at or before
+    ``t_us`` among the frames kept at ``frame_rate_hz`` (:func:`hybridstereo.learned._frames.subsample_frames`)
+    — or None when the recording has no frame that old yet. A recording's frames are read once (on
+    its first label, i.e. in the runner's warm-up) and kept while it is the current one.
+    """
+
+    frame_rate_hz: float = 15.0
+    _frames: tuple | None = dataclasses.field(default=None, repr=False)
+
+    def _recording_frames(self, recording):
+        from ..learned._frames import MissingFramesError, recorded_rate_hz, subsample_frames
+
+        if self._frames is not None and self._frames[0] is recording:
+            return self._frames[1:]
+        per_camera = []
+        for camera in ("left", "right"):
+            frames = recording.frames(camera)
+            if not frames:
+                raise MissingFramesError(
+                    f"{getattr(recording, 'root', 'recording')}: method {self.name} needs APS frames but the "
+                    f"{camera} camera has none; simulate with `hybridstereo simulate-dataset --aps-rate 30` or "
+                    "evaluate with --modality events")
+            per_camera.append(frames)
+        times = np.array([t for t, _ in per_camera[0]], dtype=np.int64)
+        if [t for t, _ in per_camera[1]] != times.tolist():
+            raise ShapeError(f"{self.name}: left and right APS frames have different time stamps")
+        recorded = recorded_rate_hz(times)
+        if recorded and self.frame_rate_hz > 1.01 * recorded:
+            raise ShapeError(f"{self.name}: frame_rate_hz={self.frame_rate_hz} is above the recording's APS rate "
+                             f"({recorded:.3g} Hz)")
+        keep = subsample_frames(times, self.frame_rate_hz)
+        images = [np.stack([frames[k][1] for k in keep]) if keep.size else None for frames in per_camera]
+        self._frames = (recording, times[keep], *images)
+        return self._frames[1:]
+
+    def predict(self, recording, t_us: int, window_us: int) -> np.ndarray:
+        from ..learned._frames import newest_frames
+
+        times, left_frames, right_frames = self._recording_frames(recording)
+        (index,), (age,) = newest_frames(times, [t_us])
+        frames = None if index < 0 else (left_frames[index], right_frames[index], float(age))
+        start = max(0, t_us - max(self.num_bins * window_us, window_us + self.history_us))
+        left = recording.events("left", start, t_us)
+        right = recording.events("right", start, t_us)
+        meta = getattr(recording, "meta", {}) or {}
+        return np.asarray(self.run(left, right, t_us, window_us, meta, frames), dtype=np.float32)
+
+
+def _weights_frame_rate(weights) -> float | None:
+    """The ``frame_rate_hz`` a training run recorded in its weights file (None when it did not)."""
+    import json
+
+    from ..learned._weights import read_weights, shipped_weights_path
+
+    path = shipped_weights_path("activeeventnet_plus_fusion") if weights is None else weights
+    try:
+        _, meta = read_weights(path)
+        rate = float(json.loads(meta["train_settings"])["frame_rate_hz"])
+    except (KeyError, ValueError, TypeError):
+        return None
+    return rate if rate > 0 else None
+
+
+def _fusion(*, weights=None, precision: str = "fp32", device: str = "cpu", modality: str | None = None,
+            frame_rate_hz: float | None = None) -> StreamMethod:
+    from ..learned import ModelSettingsError, predict
+    from ..learned._fusion import MODALITIES
+    from ..learned._predict import _resolve_model
+
+    network = _resolve_model("activeeventnet_plus_fusion", weights, None).eval()
+    trained = network.settings.modality
+    modality = trained if modality is None else modality
+    if modality not in MODALITIES:
+        raise ModelSettingsError(f"modality must be one of {', '.join(MODALITIES)}, got {modality!r}")
+    if modality != trained and not (modality == "events" and trained == "events+frames"):
+        raise ModelSettingsError(f"modality {modality!r}: the weights were trained for {trained!r} (an "
+                                 "'events+frames' network also runs as 'events'; otherwise train for the modality)")
+    n_params = sum(p.numel() for p in network.parameters())
+    network = network.to(device)
+
+    def run(left, right, t_us, window_us, meta, frames):
+        if frames is None and modality == "frames":  # no frame yet: no answer
+            return np.full((left.height, left.width), np.nan, dtype=np.float32)
+        extra = {}
+        if frames is not None:
+            extra = dict(frames_left=frames[0], frames_right=frames[1], frame_times_us=[t_us - int(frames[2])])
+        return predict(left, right, model=network, times_us=t_us, window_us=window_us, precision=precision,
+                       device=device, **extra)
+
+    num_bins = int(network.settings.num_bins)
+    if modality == "events":
+        return StreamMethod("activeeventnet_plus_fusion",
+                            lambda l, r, t, w, meta: run(l, r, t, w, meta, None), num_bins=num_bins,
+                            parameters=n_params, device=str(device))
+    rate = frame_rate_hz if frame_rate_hz is not None else (_weights_frame_rate(weights) or 15.0)
+    if not rate > 0:
+        raise ModelSettingsError(f"frame_rate_hz must be positive for modality {modality!r}, got {rate!r}")
+    return FramedStreamMethod("activeeventnet_plus_fusion", run, num_bins=num_bins, parameters=n_params,
+                              device=str(device), frame_rate_hz=float(rate))
+
+
 #: Method name → factory; factories take the options of :func:`make_method`.
 METHOD_NAMES = ("sgbm", "sgm_recon", "census", "census_pattern", "activeeventnet", "activeeventnet_plus",
-                "activeeventnet_guided", "activeeventnet_plus_guided")
+                "activeeventnet_guided", "activeeventnet_plus_guided", "activeeventnet_plus_fusion")
 
 
 def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, precision: str = "fp32",
-                device: str = "cpu") -> StreamMethod:
+                device: str = "cpu", modality: str | None = None, frame_rate_hz: float | None = None) -> StreamMethod:
     """Build one of :data:`METHOD_NAMES`.
 
     ``max_disp`` is the classical matchers' search range (the networks keep their own);
@@ -131,6 +237,11 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
     ``*_guided`` runs ``census_pattern`` first and passes its answers and confidence to the
     network as hints (Gaussian cost-volume modulation, :class:`~hybridstereo.learned.GuidanceSettings`
     defaults: k = 10, c = 1); ``max_disp`` is then the hint matcher's range.
+    ``activeeventnet_plus_fusion`` (events + frames) also reads the recording's APS frames:
+    ``modality`` (None: the one the weights were trained for; an ``"events+frames"`` network also
+    runs as ``"events"``, exactly its events-only path) and ``frame_rate_hz`` (None: the rate the
+    training run recorded in the weights file, else 15 Hz) — the newest frame pair at or before each
+    label among those kept at that rate; with ``"frames"`` a label with no frame yet gets no answer.
     """
     if name in ("sgbm", "sgm_recon", "census", "census_pattern"):
         factory = {"sgbm": _sgbm, "sgm_recon": _sgm_reconstruction, "census": _census,
@@ -141,4 +252,7 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
     if name in ("activeeventnet_guided", "activeeventnet_plus_guided"):
         return _learned(name.removesuffix("_guided"), weights=weights, precision=precision, device=device,
                         guided=True, max_disp=max_disp)
+    if name == "activeeventnet_plus_fusion":
+        return _fusion(weights=weights, precision=precision, device=device, modality=modality,
+                       frame_rate_hz=frame_rate_hz)
     raise ShapeError(f"unknown method {name!r}; choose from {', '.join(METHOD_NAMES)}")

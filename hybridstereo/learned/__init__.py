@@ -10,6 +10,7 @@ the cost volume (guided stereo: :class:`GuidanceSettings`, :func:`classical_hint
 
 from ._cost_volume import COST_VOLUMES, CostVolume
 from ._export import export_onnx
+from ._frames import MissingFramesError
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion, ActiveEventNetPlusFusionSettings, CostFusion, frames_to_tensor
 from ._guidance import GuidanceSettings, classical_hints, modulate_cost, pool_hints
@@ -22,6 +23,6 @@ from ._weights import load_weights, save_weights, shipped_weights_path
 __all__ = [
     "COST_VOLUMES", "MODALITIES", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusFusion",
     "ActiveEventNetPlusFusionSettings", "ActiveEventNetPlusSettings", "ActiveEventNetSettings", "CostFusion",
-    "CostVolume", "GuidanceSettings", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
+    "CostVolume", "GuidanceSettings", "MissingFramesError", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
     "classical_hints", "export_onnx", "frames_to_tensor", "load_weights", "modulate_cost", "pad_for_network", "pool_hints", "predict", "save_weights", "shipped_weights_path", "to_channels_last",
 ]
