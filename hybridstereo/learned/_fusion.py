@@ -165,7 +165,8 @@ class ActiveEventNetPlusFusion(ActiveEventNetPlus):
         if not bool(fresh.any()):
             return super().forward(left, right, stages=stages, hints=hints, hint_confidence=hint_confidence,
                                    guidance=guidance)
-        sequence, reference = self._event_volumes(left, right, hints, hint_confidence, guidance)
+        sequence, reference = self.encode_window(left, right, hints=hints, hint_confidence=hint_confidence,
+                                                 guidance=guidance)
         events = self.temporal(sequence)
         idx = fresh.nonzero().flatten()
         fused = self.fusion(events[idx], self.frame_cost(frames_left[idx], frames_right[idx]), age[idx])
@@ -174,32 +175,6 @@ class ActiveEventNetPlusFusion(ActiveEventNetPlus):
         x3 = self.hourglasses[2](x2)
         costs = [reference, events, x2, x3] if stages == "all" else [x3]
         return self._regress(costs, size, stages)
-
-    def _event_volumes(self, left, right, hints, hint_confidence, guidance):
-        """Per-bin hourglass-1 outputs ``[B, T, D', h, w]`` and the reference bin's ``cost0``."""
-        from ._models import _check_pair
-
-        _check_pair(left, right, self.settings, temporal=True)
-        b, t = left.shape[:2]
-        if self.settings.window == "centred" and t != self.settings.num_bins:
-            raise ShapeError(f"left: a centred window needs T = num_bins = {self.settings.num_bins}, found T = {t}")
-        ref = self.settings.reference_bin if self.settings.window == "centred" else t - 1
-        guide = None
-        if hints is not None:
-            if not (isinstance(hints, torch.Tensor) and hints.ndim == 3):
-                raise ShapeError("hints: the fused model takes one hint map per sample, [B, H, W]")
-            guide = self._guide(hints, hint_confidence, guidance, (b, *left.shape[-2:]), "[B, H, W]")
-            # the reference bin gets the hints, as ActiveEventNet+ does by default
-            cost0, hg1 = self._encode_with_reference_guide(left, right, guide, ref)
-        else:
-            cost0, hg1 = self.encode_bins(left.flatten(0, 1), right.flatten(0, 1))
-            cost0, hg1 = cost0.unflatten(0, (b, t)), hg1.unflatten(0, (b, t))
-        return hg1, cost0[:, ref]
-
-    def _encode_with_reference_guide(self, left, right, guide, ref):
-        b, t = left.shape[:2]
-        outs = [self.encode_bins(left[:, i], right[:, i], guide if i == ref else None) for i in range(t)]
-        return torch.stack([o[0] for o in outs], 1), torch.stack([o[1] for o in outs], 1)
 
     def _frames_only(self, frames_left, frames_right, stages):
         _check_stages(stages)

@@ -239,8 +239,18 @@ class ActiveEventNetPlus(_Backbone):
         -------
         disparity : Tensor, shape (B, H, W), or a list of 4 of them
         """
-        _check_pair(left, right, self.settings, temporal=True)
         _check_stages(stages)
+        sequence, reference = self.encode_window(left, right, hints=hints, hint_confidence=hint_confidence,
+                                                 guidance=guidance)
+        return self.decode(sequence, left.shape[-2:], reference_cost0=reference, stages=stages)
+
+    def encode_window(self, left: torch.Tensor, right: torch.Tensor, *, hints=None, hint_confidence=None,
+                      guidance=None):
+        """Front end of every bin: hourglass-1 outputs ``[B, T, D', h, w]`` and the reference bin's ``cost0``.
+
+        Arguments as in :meth:`forward`.
+        """
+        _check_pair(left, right, self.settings, temporal=True)
         b, t = left.shape[:2]
         if self.settings.window == "centred" and t != self.settings.num_bins:
             raise ShapeError(f"left: a centred window needs T = num_bins = {self.settings.num_bins}, found T = {t}")
@@ -263,4 +273,4 @@ class ActiveEventNetPlus(_Backbone):
             check_guidance(guidance)
         cost0, hg1 = self.encode_bins(left.flatten(0, 1), right.flatten(0, 1), guide)
         reference = cost0.unflatten(0, (b, t))[:, ref]
-        return self.decode(hg1.unflatten(0, (b, t)), left.shape[-2:], reference_cost0=reference, stages=stages)
+        return hg1.unflatten(0, (b, t)), reference

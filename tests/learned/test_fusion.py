@@ -197,3 +197,15 @@ def test_fusion_weights_round_trip(tmp_path):
     assert type(loaded) is ActiveEventNetPlusFusion and loaded.settings == model.settings
     for (k, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items()):
         assert torch.equal(a, b), k
+
+
+@torch.no_grad()
+def test_hints_guide_the_event_volumes_of_the_fused_model():
+    model = fused_model()
+    left, right = small_pair(batch=2, bins=3)
+    fl, fr = frames()
+    kw = dict(frames_left=fl, frames_right=fr, frame_age_us=[0, 0])
+    hints = torch.full((2, 64, 128), float("nan"))
+    hints[:, 20:40, 60:100] = 12.0
+    assert torch.equal(model(left, right, hints=torch.full_like(hints, float("nan")), **kw), model(left, right, **kw))
+    assert not torch.allclose(model(left, right, hints=hints, **kw), model(left, right, **kw))
