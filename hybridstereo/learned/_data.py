@@ -7,7 +7,8 @@
 ``left.npy``, ``right.npy``
     ``[N, T, H, W]`` uint8 class codes for the paper image (0 white, 1 ON red, 2 OFF blue) — 12× smaller
     than the float image and expanded on load — or ``[N, T, C, H, W]`` float16 for any other
-    representation of :mod:`hybridstereo.representations`.
+    representation of :mod:`hybridstereo.representations` with its defaults (a time surface decays
+    with ``tau_us = window_us / 3``).
 ``disparity.npy``
     ``[N, H, W]`` float32, NaN invalid.
 ``frames_left.npy``, ``frames_right.npy``, ``frame_age_us.npy``
@@ -69,7 +70,8 @@ def _representation(name, stream, ends, window_us):
     fn = getattr(representations, name, None)
     if fn is None or name.startswith("_") or not callable(fn):
         raise ModelSettingsError(f"representation {name!r} is not a function of hybridstereo.representations")
-    out = np.asarray(fn(stream, times_us=ends, window_us=window_us), dtype=np.float32)
+    extra = {"tau_us": window_us / 3.0} if name == "time_surface" else {}  # decays to e^-3 over one bin
+    out = np.asarray(fn(stream, times_us=ends, window_us=window_us, **extra), dtype=np.float32)
     return (out[:, None] if out.ndim == 3 else out).astype(np.float16)
 
 
@@ -111,6 +113,12 @@ def _precompute_split(dataset_root, split, cache_dir, *, window_us, num_bins, re
     frames = {"frames_left": [], "frames_right": [], "frame_age_us": []}
     for seq_dir in sequences:
         seq = open_sequence(seq_dir)
+        size = tuple(seq.sensor_size)
+        if samples and size != first_size:
+            raise ModelSettingsError(
+                f"{seq_dir}: sensor {size[0]}x{size[1]} differs from {first_size[0]}x{first_size[1]} of "
+                f"{first_dir.name}; a precomputed split holds one size (move that sequence to its own split)")
+        first_size, first_dir = size, seq_dir
         times = seq.label_times_us
         keep = [i for i, t in enumerate(times) if t - num_bins * window_us >= int(times[0]) - window_us]
         if not keep:

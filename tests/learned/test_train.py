@@ -267,3 +267,28 @@ def test_cli_trains_the_fusion_with_modality_and_frame_rate(framed_dataset, tmp_
     assert rc == 0
     saved = json.loads((out / "settings.json").read_text())
     assert saved["modality"] == "frames" and saved["frame_rate_hz"] == 50.0
+
+
+def test_precompute_refuses_a_split_of_mixed_sensor_sizes(dataset, tmp_path):
+    root = tmp_path / "mixed"
+    _write_sequence(root / "test" / "a_rig", 1, 4.0)
+    other = np.full((HEIGHT, WIDTH - 16), 3.0, dtype=np.float32)
+    left, right, gt = blinking_dot_pair(other, duration_us=60_000, f_mod_hz=200.0, dot_density=0.3, rng=2)
+    with SequenceWriter(root / "test" / "b_other", width=WIDTH - 16, height=HEIGHT) as w:
+        w.append_events("left", left)
+        w.append_events("right", right)
+        for t in range(PERIOD_US, 60_001, PERIOD_US):
+            w.add_disparity(t, gt)
+    with pytest.raises(ModelSettingsError, match=r"b_other: sensor 80x48 differs from 96x48 of a_rig"):
+        precompute_split(root, "test", tmp_path / "cache", window_us=PERIOD_US)
+
+
+def test_time_surface_cache_decays_over_a_third_of_the_bin(dataset, tmp_path):
+    from hybridstereo.io.dataset import open_sequence
+    from hybridstereo.representations import time_surface
+
+    split = CachedSplit(precompute_split(dataset, "val", tmp_path, window_us=PERIOD_US, representation="time_surface"))
+    seq = open_sequence(dataset / "val" / "seq_c")
+    t = split.samples[0]["t_us"]
+    expected = time_surface(seq.events("left"), tau_us=PERIOD_US / 3, times_us=[t], window_us=PERIOD_US)
+    assert torch.allclose(split.sample(0)[0], torch.from_numpy(expected.astype(np.float16).astype(np.float32)))

@@ -1,0 +1,198 @@
+"""The paper's ablations on simulated data, each row trained with a budget: one table per study.
+
+Studies (``--study``):
+
+* ``temporal-length`` — ActiveEventNet+ with T = 1, 2, 3, 4, 6 bins (paper: EPE 1.995 / 1.890 /
+  1.849 / 1.829 / 1.782 on its real dataset);
+* ``cost-volume``     — ActiveEventNet with the ``dynamic`` (paper), ``attention``, ``concat`` and
+  ``correlation`` cost volumes;
+* ``temporal-cell``   — ActiveEventNet+ with the paper's ETC, the public code's two-gate ETC, ConvGRU
+  and ConvLSTM;
+* ``conv``            — MobileNet blocks (paper) vs standard convolutions;
+* ``representation``  — the paper's 3-channel event image, 2-channel counts, a 5-bin voxel grid, a
+  time surface and a mixed-density stack.
+
+Every row is trained by the function behind ``hybridstereo train`` (:func:`hybridstereo.learned._train.train`,
+resumable: rerun with a larger ``--budget`` to continue) on ``DATA/train`` (model selection on
+``DATA/val``) and scored on ``DATA/test`` with the same representation, precomputed like the training
+data: frame-averaged EPE, RMSE, D1-all over ``0 < gt < 192`` (dense outputs, density 1), parameters and
+the median forward time per sample at the test size. Rows are compared with the first row of their
+study in the ``EPE ÷ first`` column.
+
+Run from the repository root on a dataset of ``hybridstereo simulate-dataset`` (long: one training per
+row; run it under ``nice``)::
+
+    nice -n 19 .venv/bin/python benchmarks/ablations.py --data data/sim_default --study temporal-length --budget 30m
+    # a quick end-to-end check (minutes):
+    nice -n 19 .venv/bin/python benchmarks/ablations.py --data data/sim_default --study conv --budget 2steps \\
+        --crop 64x128 --max-samples 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+STUDIES = {
+    "temporal-length": [(f"T = {t}", dict(model="activeeventnet_plus", num_bins=t)) for t in (1, 2, 3, 4, 6)],
+    "cost-volume": [(kind, dict(model="activeeventnet", cost_volume=kind))
+                    for kind in ("dynamic", "attention", "concat", "correlation")],
+    "temporal-cell": [(cell, dict(model="activeeventnet_plus", temporal_cell=cell))
+                      for cell in ("etc", "etc_two_gate", "convgru", "convlstm")],
+    "conv": [(conv, dict(model="activeeventnet", conv=conv)) for conv in ("mobilenet", "standard")],
+    "representation": [(rep, dict(model="activeeventnet", representation=rep))
+                       for rep in ("paper_image", "count_image", "voxel_grid", "time_surface", "event_stack")],
+}
+
+
+def train_row(data: Path, runs: Path, name: str, overrides: dict, args):
+    """Train one row (resumed when its run folder exists); returns (settings, model with the best weights)."""
+    import torch
+
+    from hybridstereo.learned import load_weights
+    from hybridstereo.learned._train import TrainSettings, parse_budget, train
+
+    h, w = (int(v) for v in args.crop.lower().split("x"))
+    settings = TrainSettings(max_disp=args.max_disp, batch_size=args.batch_size, crop_schedule=((0, h, w),),
+                             precision=args.precision, seed=args.seed, val_every=args.val_every,
+                             val_max_samples=args.max_samples, **overrides)
+    run = runs / name.replace(" ", "").replace("=", "")
+    steps, minutes = parse_budget(args.budget)
+    start = time.monotonic()
+    summary = train(settings, data, run, budget_steps=steps, budget_minutes=minutes, progress=False)
+    print(f"  trained {run.name}: step {summary['step']} ({time.monotonic() - start:.0f} s)", flush=True)
+    if (run / "best.safetensors").is_file():
+        return settings, load_weights(run / "best.safetensors")
+    ckpt = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=True)  # no validation step yet
+    model = settings.build_model(ckpt["in_channels"] if "in_channels" in ckpt else _channels(data, settings))
+    model.load_state_dict(ckpt["model"])
+    return settings, model
+
+
+def _channels(data: Path, settings) -> int:
+    from hybridstereo.learned._data import CachedSplit
+
+    return CachedSplit(_test_cache(data, settings)).channels
+
+
+@functools.lru_cache(maxsize=None)
+def _test_view(data: Path) -> Path:
+    """A folder whose ``test/`` links the test sequences of the training rig's sensor size.
+
+    A precomputed split holds one size; the default dataset's real Middlebury pair has another, so
+    it is left out here (and named) — ``hybridstereo eval`` scores it separately.
+    """
+    import json
+
+    def size(seq: Path):
+        meta = json.loads((seq / "meta.json").read_text())
+        return meta["width"], meta["height"]
+
+    rig = size(next(p for p in sorted((data / "train").iterdir()) if (p / "meta.json").is_file()))
+    view = data / ".cache" / f"ablation-test-{rig[0]}x{rig[1]}"
+    (view / "test").mkdir(parents=True, exist_ok=True)
+    for seq in sorted((data / "test").iterdir()):
+        if not (seq / "meta.json").is_file():
+            continue
+        if size(seq) != rig:
+            print(f"  test sequence {seq.name} ({size(seq)[0]}x{size(seq)[1]}) left out: not the rig's size")
+            continue
+        link = view / "test" / seq.name
+        if not link.exists():
+            link.symlink_to(seq.resolve(), target_is_directory=True)
+    return view
+
+
+def _test_cache(data: Path, settings) -> Path:
+    from hybridstereo.learned._data import precompute_split
+    from hybridstereo.learned._train import _default_window
+
+    window = settings.window_us or _default_window(data)
+    view = _test_view(data)
+    cache = view / f"{settings.representation}-w{window}-T{settings.bins}"
+    return precompute_split(view, "test", cache, window_us=window, num_bins=settings.bins,
+                            representation=settings.representation)
+
+
+def score(data: Path, settings, model, max_samples: int) -> dict:
+    """Frame-averaged metrics and the median forward time of ``model`` on the test split."""
+    import torch
+
+    from hybridstereo.evaluation import average_frames
+    from hybridstereo.learned import pad_for_network
+    from hybridstereo.learned._data import CachedSplit
+    from hybridstereo.metrics import evaluate
+
+    split = CachedSplit(_test_cache(data, settings))
+    ids = np.unique(np.linspace(0, len(split) - 1, min(len(split), max_samples)).round().astype(int))
+    model.eval()
+    frames, times = [], []
+    with torch.inference_mode():
+        for i in ids:
+            left, right, gt = split.sample(int(i))[:3]
+            if settings.model == "activeeventnet":
+                left, right = left[0], right[0]
+            lp, top = pad_for_network(left[None], model.settings.num_disp)
+            rp, _ = pad_for_network(right[None], model.settings.num_disp)
+            start = time.perf_counter()
+            pred = model(lp, rp)[0, top:, :gt.shape[1]].float().numpy()
+            times.append((time.perf_counter() - start) * 1e3)
+            frames.append(evaluate(pred, gt.numpy(), max_disp=192))
+    out = average_frames(frames)
+    out["ms"] = statistics.median(times[1:] or times)
+    out["params"] = sum(p.numel() for p in model.parameters())
+    return out
+
+
+def fmt(v, digits: int = 3) -> str:
+    return "nan" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, required=True, help="dataset with train/val/test (simulate-dataset)")
+    ap.add_argument("--study", nargs="+", choices=sorted(STUDIES), default=["temporal-length"])
+    ap.add_argument("--runs", type=Path, default=None, help="run folders (default DATA/ablations)")
+    ap.add_argument("--budget", default="30m", help="training budget per row: '30m', '2h', '500steps'")
+    ap.add_argument("--max-disp", type=int, default=96, help="96 covers the DAVIS346 rig beyond 0.21 m")
+    ap.add_argument("--batch-size", type=int, default=4)
+    ap.add_argument("--crop", default="128x256", help="training crop HxW (multiples of 16)")
+    ap.add_argument("--precision", choices=("fp32", "bf16"), default="bf16")
+    ap.add_argument("--val-every", type=int, default=200)
+    ap.add_argument("--max-samples", type=int, default=32, help="validation and test samples scored")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    args = ap.parse_args()
+
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    runs = args.runs or args.data / "ablations"
+    print(f"# ablations on {args.data}: budget {args.budget} per row, crop {args.crop}, {args.precision}, "
+          f"torch threads {torch.get_num_threads()}")
+    for study in args.study:
+        print(f"\n== {study}", flush=True)
+        rows, first = [], None
+        for name, overrides in STUDIES[study]:
+            settings, model = train_row(args.data, runs / study, name, overrides, args)
+            s = score(args.data, settings, model, args.max_samples)
+            first = first if first is not None else s["epe"]
+            rows.append([name, fmt(s["epe"]), fmt(s["rmse"]), fmt(s["d1"]), fmt(s["bad3"]),
+                         fmt(s["epe"] / first if first else math.nan, 2), f"{s['params'] / 1e6:.3f}",
+                         fmt(s["ms"], 1)])
+        print(f"\n### {study}\n")
+        print("| row | EPE | RMSE | D1-all | >3px | EPE ÷ first | params (M) | ms |")
+        print("|---|---|---|---|---|---|---|---|")
+        for row in rows:
+            print("| " + " | ".join(row) + " |")
+
+
+if __name__ == "__main__":
+    main()
