@@ -29,6 +29,9 @@ def register(subparsers):
     parser.add_argument("--modulation", choices=("square", "sine"), default="square")
     parser.add_argument("--label-rate", type=float, default=20.0, metavar="HZ", help="label rate (default 20)")
     parser.add_argument("--aps-rate", type=float, default=0.0, metavar="HZ", help="APS frame rate (0 = none)")
+    for side in ("left", "right"):
+        parser.add_argument(f"--distortion-{side}", type=float, nargs="+", default=None, metavar="K",
+                            help=f"radtan lens distortion of the {side} camera: k1 k2 p1 p2 [k3] (default none)")
     parser.add_argument("--name", default=None, help="sequence folder name (default derived from the settings)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing sequence folder")
     parser.set_defaults(func=run)
@@ -38,13 +41,15 @@ def register(subparsers):
 def run(args) -> int:
     from pathlib import Path
 
-    from ..sim import APSSettings, ProjectorSettings, SimulationSettings
+    from ..sim import APSSettings, ProjectorSettings, RigSettings, SimulationSettings
     from ..sim._dataset import sequence_name, write_sequence
 
     projector = ProjectorSettings(enabled=_on_off(args.projector), f_mod_hz=args.f_mod, modulation=args.modulation)
     settings = SimulationSettings.from_preset(args.preset, duration_s=args.duration, projector=projector,
                                               light=args.light, motion=args.motion, seed=args.seed,
-                                              label_rate_hz=args.label_rate, aps=APSSettings(rate_hz=args.aps_rate))
+                                              label_rate_hz=args.label_rate, aps=APSSettings(rate_hz=args.aps_rate),
+                                              rig=RigSettings(distortion_left=args.distortion_left,
+                                                              distortion_right=args.distortion_right))
     seq_dir = Path(args.out) / (args.name or sequence_name(settings))
     from tqdm import tqdm
 

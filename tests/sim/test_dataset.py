@@ -76,6 +76,19 @@ def test_cli_simulate_writes_one_sequence_folder(tmp_path, capsys):
     assert "Mev/s" in capsys.readouterr().out
 
 
+def test_cli_simulate_lens_distortion_reaches_the_calibration(tmp_path):
+    from hybridstereo.geometry import StereoCalibration
+
+    rc = main(["simulate", "--preset", "static", "--duration", "0.05", "--out", str(tmp_path), "--seed", "4",
+               "--distortion-left", "-0.2", "0.05", "0", "0", "--distortion-right", "-0.1", "0.02", "0.001", "0", "0"])
+    assert rc == 0
+    (seq_dir,) = list(tmp_path.iterdir())
+    calib = StereoCalibration.from_yaml(seq_dir / "calibration" / "cam_to_cam.yaml")
+    np.testing.assert_allclose(np.ravel(calib.dist_left)[:5], [-0.2, 0.05, 0, 0, 0])
+    np.testing.assert_allclose(np.ravel(calib.dist_right)[:5], [-0.1, 0.02, 0.001, 0, 0])
+    assert open_sequence(seq_dir).meta["rectified"] is False
+
+
 def test_real_stereo_pair_pattern_lands_consistently_in_both_views():
     s = motorcycle_settings(duration_s=0.05, width=160, seed=0)
     src = stereo_pair_source(s)
