@@ -292,7 +292,8 @@ class Aedat4Source(CameraSource):
         vec = self._call("triggers", self._rec.getTriggersTimeRange, 0, _FAR_FUTURE_US, self._tr.name) or []
         out = np.empty(len(vec), dtype=TRIGGER_DTYPE)
         for k, trig in enumerate(vec):
-            out[k] = (int(trig.timestamp), int(trig.type))
+            kind = trig.type  # an int-like value in dv-processing 2.0, a Python enum in 2.1
+            out[k] = (int(trig.timestamp), int(getattr(kind, "value", kind)))
         return out
 
     def close(self):
