@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import abc
 import re
 import warnings
 from typing import Callable, Iterator, Sequence
@@ -114,7 +115,7 @@ def side_of(name: str) -> str | None:
 TRIGGER_DTYPE = np.dtype([("t", np.int64), ("type", np.uint8)])
 
 
-class CameraSource:
+class CameraSource(abc.ABC):
     """One camera's events in a file, read on demand (internal interface of the readers).
 
     Subclasses set ``name``, ``width``, ``height`` and ``t_offset_us`` (absolute time of
@@ -126,9 +127,9 @@ class CameraSource:
     height: int
     t_offset_us: int
 
+    @abc.abstractmethod
     def read(self, start: int | None, end: int | None) -> np.ndarray:
         """Validated events with raw ``start <= t < end`` (``None`` = unbounded), dtype EVENT_DTYPE."""
-        raise NotImplementedError
 
     def frames(self) -> list[tuple[int, np.ndarray]]:
         """APS frames as ``(raw t_us, image)``; none by default."""
