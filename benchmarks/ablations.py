@@ -70,7 +70,7 @@ def train_row(data: Path, runs: Path, name: str, overrides: dict, args):
     if (run / "best.safetensors").is_file():
         return settings, load_weights(run / "best.safetensors")
     ckpt = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=True)  # no validation step yet
-    model = settings.build_model(ckpt["in_channels"] if "in_channels" in ckpt else _channels(data, settings))
+    model = settings.build_model(_channels(data, settings))
     model.load_state_dict(ckpt["model"])
     return settings, model
 

@@ -23,7 +23,7 @@ from torch import nn
 from .._errors import ShapeError
 from ._aggregation import CostRefinement
 from ._blocks import conv_bn
-from ._cost_volume import CostVolume
+from ._cost_volume import COST_VOLUMES, CostVolume
 from ._errors import ModelSettingsError
 from ._features import FeatureNet
 from ._models import ActiveEventNetPlus, _check_stages, _settings
@@ -65,8 +65,6 @@ class ActiveEventNetPlusFusionSettings(ActiveEventNetPlusSettings):
         super().__post_init__()
         _choice("modality", self.modality, MODALITIES)
         _positive_int("frame_channels", self.frame_channels)
-        from ._cost_volume import COST_VOLUMES
-
         _choice("frame_cost_volume", self.frame_cost_volume, COST_VOLUMES)
         if not (isinstance(self.age_scale_us, (int, float)) and self.age_scale_us > 0):
             raise ModelSettingsError(f"age_scale_us must be a positive number, got {self.age_scale_us!r}")
