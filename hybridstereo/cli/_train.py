@@ -48,6 +48,8 @@ def register(subparsers):
     p.add_argument("--budget", default=None, help="stop this run after N steps ('500', '500steps') or time ('30m', '2h')")
     p.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
     p.add_argument("--device", default="auto")
+    p.add_argument("--init-weights", default=None, metavar="FILE",
+                   help="fine-tune: start a new run from these weights (same model settings); ignored on resume")
     p.set_defaults(func=run)
     return p
 
@@ -71,7 +73,7 @@ def run(args) -> int:
         val_every=args.val_every, val_max_samples=args.val_samples, checkpoint_every_s=args.checkpoint_every)
     steps, minutes = parse_budget(args.budget)
     summary = train(settings, args.data, args.out, cache_dir=args.cache, budget_steps=steps, budget_minutes=minutes,
-                    device=args.device)
+                    device=args.device, init_weights=args.init_weights)
     print(f"{summary['out_dir']}: step {summary['step']}/{summary['total_steps']}, last loss {summary['last_loss']:.4f}, "
           f"best val EPE {summary['best_val_epe']:.4f}")
     return 0

@@ -91,7 +91,7 @@ def _census_pattern(max_disp: int) -> StreamMethod:
 
 
 def _learned(model: str, *, weights=None, precision: str = "fp32", device: str = "cpu", guided: bool = False,
-             max_disp: int = CLASSICAL_MAX_DISP) -> StreamMethod:
+             max_disp: int = CLASSICAL_MAX_DISP, guidance=None) -> StreamMethod:
     from ..learned import classical_hints, predict
     from ..learned._predict import _resolve_model
 
@@ -108,7 +108,8 @@ def _learned(model: str, *, weights=None, precision: str = "fp32", device: str =
             hints, confidence = classical_hints(left, right, t_us, window_us, method="census_pattern",
                                                 f_mod=meta.get("projector_frequency_hz"), max_disp=max_disp)
         return predict(left, right, model=network, times_us=t_us, window_us=window_us, precision=precision,
-                       device=device, hints=hints, hint_confidence=confidence)
+                       device=device, hints=hints, hint_confidence=confidence,
+                       guidance=guidance if guided else None)
 
     # guided: census_pattern estimates each bin's projector phase from the 0.5 s before its end
     return StreamMethod(f"{model}_guided" if guided else model, run, history_us=500_000 if guided else 0,
@@ -226,7 +227,8 @@ METHOD_NAMES = ("sgbm", "sgm_recon", "census", "census_pattern", "activeeventnet
 
 
 def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, precision: str = "fp32",
-                device: str = "cpu", modality: str | None = None, frame_rate_hz: float | None = None) -> StreamMethod:
+                device: str = "cpu", modality: str | None = None, frame_rate_hz: float | None = None,
+                guidance=None) -> StreamMethod:
     """Build one of :data:`METHOD_NAMES`.
 
     ``max_disp`` is the classical matchers' search range (the networks keep their own);
@@ -235,8 +237,8 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
     ``activeeventnet_guided``; missing shipped weights raise
     :class:`~hybridstereo.learned.MissingWeightsError` saying how to train them).
     ``*_guided`` runs ``census_pattern`` first and passes its answers and confidence to the
-    network as hints (Gaussian cost-volume modulation, :class:`~hybridstereo.learned.GuidanceSettings`
-    defaults: k = 10, c = 1); ``max_disp`` is then the hint matcher's range.
+    network as hints (Gaussian modulation, ``guidance``: a :class:`~hybridstereo.learned.GuidanceSettings`,
+    None: its defaults); ``max_disp`` is then the hint matcher's range.
     ``activeeventnet_plus_fusion`` (events + frames) also reads the recording's APS frames:
     ``modality`` (None: the one the weights were trained for; an ``"events+frames"`` network also
     runs as ``"events"``, exactly its events-only path) and ``frame_rate_hz`` (None: the rate the
@@ -251,7 +253,7 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
         return _learned(name, weights=weights, precision=precision, device=device)
     if name in ("activeeventnet_guided", "activeeventnet_plus_guided"):
         return _learned(name.removesuffix("_guided"), weights=weights, precision=precision, device=device,
-                        guided=True, max_disp=max_disp)
+                        guided=True, max_disp=max_disp, guidance=guidance)
     if name == "activeeventnet_plus_fusion":
         return _fusion(weights=weights, precision=precision, device=device, modality=modality,
                        frame_rate_hz=frame_rate_hz)

@@ -104,7 +104,13 @@ class Heads(nn.Module):
         self.classifiers = nn.ModuleList([make_head(channels) for _ in range(self.num_stages)])
         self.register_buffer("upsample", linear_upsample_matrix(channels, max_disp), persistent=False)
 
-    def stage(self, index: int, cost: torch.Tensor, size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Disparity and peak probability ``[B, H, W]`` of stage ``index`` from its cost ``[B, D', h, w]``."""
+    def stage(self, index: int, cost: torch.Tensor, size: tuple[int, int],
+              prior: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Disparity and peak probability ``[B, H, W]`` of stage ``index`` from its cost ``[B, D', h, w]``.
+
+        ``prior``: a log-prior ``[B, max_disp, H, W]`` added to the logits (output-stage guidance), or None.
+        """
         logits = upsample_cost(self.classifiers[index](cost), self.upsample, size)
+        if prior is not None:
+            logits = logits + prior.to(logits.dtype)
         return soft_argmin(logits)

@@ -172,7 +172,7 @@ class ActiveEventNetPlusFusion(ActiveEventNetPlus):
         x2 = self.hourglasses[1](events)
         x3 = self.hourglasses[2](x2)
         costs = [reference, events, x2, x3] if stages == "all" else [x3]
-        return self._regress(costs, size, stages)
+        return self._regress(costs, size, stages, self.reference_prior(hints, hint_confidence, guidance, left.shape[1]))
 
     def _frames_only(self, frames_left, frames_right, stages):
         _check_stages(stages)

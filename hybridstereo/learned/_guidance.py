@@ -19,6 +19,12 @@ cannot create evidence, only weigh it). ActiveEventNet+ modulates each bin's mat
 
 Full-resolution hints are brought to the cost-volume grid by :func:`pool_hints`: disparity divided
 by 4 and each 4×4 block reduced by the ``pooling`` rule (see :class:`GuidanceSettings`).
+
+The same factor can act at the output instead (:attr:`GuidanceSettings.where`): there it multiplies
+the final full-resolution disparity probabilities, i.e. ``log(factor)`` is added to the logits before
+the soft-argmin (:func:`output_prior`, width ``4c`` px). A confident hint then pulls the regressed
+disparity to the network's evidence near the hint at that pixel, whatever the aggregation did with
+the modulated cost (a trained hourglass can undo a modulation it never saw in training).
 """
 
 from __future__ import annotations
@@ -33,6 +39,9 @@ from .._errors import ShapeError
 from ._errors import ModelSettingsError
 
 POOLINGS = ("majority", "nearest")
+GUIDED_STAGES = ("cost", "output", "both")
+#: Smallest factor of :func:`output_prior` (a confident hint damps other disparities, never to zero).
+PRIOR_FLOOR = 1e-4
 GUIDED_BINS = ("all", "reference")
 #: Resolution ratio between the input and the cost volume of both networks.
 COST_STRIDE = 4
@@ -73,6 +82,7 @@ class GuidanceSettings:
     pooling: str = "majority"
     min_confidence: float = 0.0
     bins: str = "all"
+    where: str = "cost"
 
     def __post_init__(self):
         for name in ("k", "c", "min_confidence"):
@@ -89,6 +99,8 @@ class GuidanceSettings:
             raise ModelSettingsError(f"pooling must be one of {POOLINGS}, got {self.pooling!r}")
         if self.bins not in GUIDED_BINS:
             raise ModelSettingsError(f"bins must be one of {GUIDED_BINS}, got {self.bins!r}")
+        if self.where not in GUIDED_STAGES:
+            raise ModelSettingsError(f"where must be one of {GUIDED_STAGES}, got {self.where!r}")
 
 
 def check_guidance(guidance) -> GuidanceSettings:
@@ -216,6 +228,39 @@ def modulate_cost(cost: torch.Tensor, hints_q: torch.Tensor, validity: torch.Ten
     factor = 1 - v + v * k * torch.exp(-((d - h) ** 2) / (2 * c * c))
     factor = torch.where(v > 0, factor, torch.ones_like(factor))
     return cost * factor.to(cost.dtype)
+
+
+def output_prior(hints: torch.Tensor, confidence: torch.Tensor | None, *, max_disp: int, k: float = 10.0,
+                 c: float = 1.0, min_confidence: float = 0.0) -> torch.Tensor:
+    """Log of the guidance factor at full resolution, to be added to the final logits.
+
+    Parameters
+    ----------
+    hints : Tensor, shape (B, H, W)
+        Disparity hints in px (NaN, or outside ``[0, max_disp)``: none).
+    confidence : Tensor, shape (B, H, W), optional
+        Validity ``v`` in [0, 1] (None: 1; NaN: 0). Hints below ``min_confidence`` are dropped.
+    max_disp : int
+        Number of disparities of the network's output (px).
+    k, c : float
+        Gain and width as in :class:`GuidanceSettings`; ``c`` is in 1/4-resolution units, so the
+        Gaussian's width here is ``4c`` px.
+
+    Returns
+    -------
+    Tensor, shape (B, max_disp, H, W), float32
+        ``log(max(1 − v + v·k·exp(−(d − h)²/(2(4c)²)), PRIOR_FLOOR))``; exactly 0 where there is no hint.
+    """
+    h = hints.float()
+    v = torch.ones_like(h) if confidence is None else torch.nan_to_num(confidence.float(), nan=0.0)
+    valid = torch.isfinite(h) & (h >= 0) & (h < max_disp) & (v > 0) & (v >= min_confidence)
+    v = torch.where(valid, v, torch.zeros_like(v)).unsqueeze(1)
+    h = torch.where(valid, h, torch.zeros_like(h)).unsqueeze(1)
+    d = torch.arange(max_disp, device=h.device, dtype=torch.float32).reshape(1, -1, 1, 1)
+    sigma = c * COST_STRIDE
+    factor = 1 - v + v * k * torch.exp(-((d - h) ** 2) / (2 * sigma * sigma))
+    log_factor = torch.log(factor.clamp_min(PRIOR_FLOOR))
+    return torch.where(v > 0, log_factor, torch.zeros_like(log_factor))
 
 
 def prepare_guide(hints, hint_confidence, settings: GuidanceSettings, max_disp: float):

@@ -19,7 +19,7 @@ from ._aggregation import CostRefinement, Heads, Hourglass
 from ._cost_volume import CostVolume
 from ._errors import ModelSettingsError
 from ._features import FeatureNet
-from ._guidance import check_guidance, check_hints, modulate_cost, prepare_guide
+from ._guidance import check_guidance, check_hints, modulate_cost, output_prior, prepare_guide
 from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
 from ._temporal import TemporalFusion
 
@@ -92,19 +92,33 @@ class _Backbone(nn.Module):
         return self.refine(cost)
 
     def _guide(self, hints, hint_confidence, guidance, shape, layout):
-        """Check hints of ``shape`` and pool them to the cost-volume grid (None when there are none)."""
+        """Check hints of ``shape`` and pool them to the cost-volume grid.
+
+        None when there are no hints or ``guidance.where == "output"`` (the cost stays as it is).
+        """
         settings = check_guidance(guidance)
         hints, hint_confidence = check_hints(hints, hint_confidence, shape, layout)
-        if hints is None:
+        if hints is None or settings.where == "output":
             return None
         hints = hints.flatten(0, -3)
         conf = None if hint_confidence is None else hint_confidence.flatten(0, -3)
         return (*prepare_guide(hints, conf, settings, self.settings.max_disp), settings)
 
-    def _regress(self, stage_costs, size, stages):
+    def _prior(self, hints, hint_confidence, guidance):
+        """Output-stage log-prior ``[B, max_disp, H, W]`` from checked ``[B, H, W]`` hints.
+
+        None when there are no hints or ``guidance.where == "cost"``.
+        """
+        settings = check_guidance(guidance)
+        if hints is None or settings.where == "cost":
+            return None
+        return output_prior(hints, hint_confidence, max_disp=self.settings.max_disp, k=settings.k, c=settings.c,
+                            min_confidence=settings.min_confidence)
+
+    def _regress(self, stage_costs, size, stages, prior=None):
         if stages == "last":
-            return self.heads.stage(Heads.num_stages - 1, stage_costs[-1], size)[0]
-        return [self.heads.stage(i, cost, size)[0] for i, cost in enumerate(stage_costs)]
+            return self.heads.stage(Heads.num_stages - 1, stage_costs[-1], size, prior)[0]
+        return [self.heads.stage(i, cost, size, prior)[0] for i, cost in enumerate(stage_costs)]
 
 
 class ActiveEventNet(_Backbone):
@@ -158,7 +172,7 @@ class ActiveEventNet(_Backbone):
         _check_stages(stages)
         guide = self._guide(hints, hint_confidence, guidance, (left.shape[0], *left.shape[-2:]), "[B, H, W]")
         costs = self.stage_costs(left, right, guide) if stages == "all" else self._last_costs(left, right, guide)
-        return self._regress(costs, left.shape[-2:], stages)
+        return self._regress(costs, left.shape[-2:], stages, self._prior(hints, hint_confidence, guidance))
 
     def _last_costs(self, left, right, guide=None):
         x = self.matching_cost(left, right, guide)
@@ -174,7 +188,8 @@ class ActiveEventNet(_Backbone):
         """
         _check_pair(left, right, self.settings, temporal=False)
         guide = self._guide(hints, hint_confidence, guidance, (left.shape[0], *left.shape[-2:]), "[B, H, W]")
-        return self.heads.stage(Heads.num_stages - 1, self._last_costs(left, right, guide)[0], left.shape[-2:])
+        return self.heads.stage(Heads.num_stages - 1, self._last_costs(left, right, guide)[0], left.shape[-2:],
+                                self._prior(hints, hint_confidence, guidance))
 
 
 class ActiveEventNetPlus(_Backbone):
@@ -206,16 +221,29 @@ class ActiveEventNetPlus(_Backbone):
         return cost0, self.hourglasses[0](cost0)
 
     def decode(self, sequence: torch.Tensor, size, *, reference_cost0: torch.Tensor | None = None,
-               stages: str = "last"):
+               stages: str = "last", prior: torch.Tensor | None = None):
         """Fuse the per-bin hourglass-1 outputs ``[B, T, D', h, w]`` and regress (see :meth:`forward`).
 
-        ``reference_cost0`` (the reference bin's ``cost0``) is needed only for ``stages="all"``.
+        ``reference_cost0`` (the reference bin's ``cost0``) is needed only for ``stages="all"``;
+        ``prior``: the output-stage guidance log-prior ``[B, max_disp, H, W]`` (see ``_guidance``) or None.
         """
         fused = self.temporal(sequence)
         x2 = self.hourglasses[1](fused)
         x3 = self.hourglasses[2](x2)
         costs = [reference_cost0, fused, x2, x3] if stages == "all" else [x3]
-        return self._regress(costs, size, stages)
+        return self._regress(costs, size, stages, prior)
+
+    def reference_index(self, t: int) -> int:
+        """Index of the bin a window of ``t`` bins answers for (causal: the newest)."""
+        return self.settings.reference_bin if self.settings.window == "centred" else t - 1
+
+    def reference_prior(self, hints, hint_confidence, guidance, t: int):
+        """Output-stage log-prior from the reference bin's hints (``[B, H, W]`` or per bin ``[B, T, H, W]``)."""
+        if isinstance(hints, torch.Tensor) and hints.ndim == 4:
+            ref = self.reference_index(t)
+            hints = hints[:, ref]
+            hint_confidence = None if hint_confidence is None else hint_confidence[:, ref]
+        return self._prior(hints, hint_confidence, guidance)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor, *, stages: str = "last", hints=None,
                 hint_confidence=None, guidance=None):
@@ -242,7 +270,8 @@ class ActiveEventNetPlus(_Backbone):
         _check_stages(stages)
         sequence, reference = self.encode_window(left, right, hints=hints, hint_confidence=hint_confidence,
                                                  guidance=guidance)
-        return self.decode(sequence, left.shape[-2:], reference_cost0=reference, stages=stages)
+        prior = self.reference_prior(hints, hint_confidence, guidance, left.shape[1])
+        return self.decode(sequence, left.shape[-2:], reference_cost0=reference, stages=stages, prior=prior)
 
     def encode_window(self, left: torch.Tensor, right: torch.Tensor, *, hints=None, hint_confidence=None,
                       guidance=None):
@@ -254,7 +283,7 @@ class ActiveEventNetPlus(_Backbone):
         b, t = left.shape[:2]
         if self.settings.window == "centred" and t != self.settings.num_bins:
             raise ShapeError(f"left: a centred window needs T = num_bins = {self.settings.num_bins}, found T = {t}")
-        ref = self.settings.reference_bin if self.settings.window == "centred" else t - 1
+        ref = self.reference_index(t)
         guide = None
         if hints is not None:
             size = tuple(left.shape[-2:])

@@ -37,6 +37,7 @@ class StreamingActiveEventNetPlus:
         self.num_bins = model.settings.num_bins
         self.centred = model.settings.window == "centred"
         self._cache: deque[torch.Tensor] = deque(maxlen=self.num_bins)
+        self._hints: deque[tuple] = deque(maxlen=self.num_bins)  # (hints, confidence) per cached bin
         self._size: tuple[int, int] | None = None
 
     @property
@@ -52,6 +53,7 @@ class StreamingActiveEventNetPlus:
     def reset(self) -> None:
         """Forget the cached bins (start of a new sequence)."""
         self._cache.clear()
+        self._hints.clear()
         self._size = None
 
     @torch.no_grad()
@@ -69,7 +71,10 @@ class StreamingActiveEventNetPlus:
         guide = self.model._guide(hints, hint_confidence, guidance, (left.shape[0], *size), "[B, H, W]")
         _, hg1 = self.model.encode_bins(left, right, guide)
         self._cache.append(hg1)
+        self._hints.append((hints, hint_confidence))
         self._size = size
         if self.centred and len(self._cache) < self.num_bins:
             return None
-        return self.model.decode(torch.stack(tuple(self._cache), dim=1), size)
+        ref_hints, ref_confidence = self._hints[self.model.reference_index(len(self._cache))]
+        prior = self.model._prior(ref_hints, ref_confidence, guidance)
+        return self.model.decode(torch.stack(tuple(self._cache), dim=1), size, prior=prior)

@@ -36,7 +36,7 @@ from ._errors import ModelSettingsError
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._predict import pad_for_network
-from ._weights import save_weights
+from ._weights import load_weights, save_weights
 
 TRAINABLE = ("activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion")
 CHECKPOINT = "checkpoint.pt"
@@ -295,7 +295,8 @@ def _save_checkpoint(path: Path, model, optimizer, step, best, settings):
 
 
 def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, budget_steps: int | None = None,
-          budget_minutes: float | None = None, device: str = "auto", progress: bool | None = None) -> dict:
+          budget_minutes: float | None = None, device: str = "auto", progress: bool | None = None,
+          init_weights=None) -> dict:
     """Train (or resume) a run in ``out_dir``; returns a summary dict.
 
     Parameters
@@ -317,6 +318,10 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
         ``"auto"``: ``cuda:<LOCAL_RANK>`` when CUDA is available, else CPU.
     progress : bool or None
         tqdm bar (None: only on a terminal).
+    init_weights : path, optional
+        Fine-tuning: a weights file (:func:`~hybridstereo.learned.save_weights`) of the same model and
+        settings that a *new* run starts from (fresh optimiser, step 0). Ignored when ``out_dir`` holds a
+        checkpoint (the checkpoint is resumed); its path is recorded in ``out_dir/init_weights.txt``.
     """
     from tqdm import tqdm
 
@@ -354,6 +359,10 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
         optimizer.load_state_dict(ckpt["optimizer"])
         torch.set_rng_state(ckpt["torch_rng"])
         step, best = int(ckpt["step"]), float(ckpt["best_val_epe"])
+    elif init_weights is not None:
+        load_weights(init_weights, model)
+        if rank == 0:
+            (out / "init_weights.txt").write_text(f"{Path(init_weights).resolve()}\n")
     if rank == 0:
         (out / "settings.json").write_text(settings.to_json())
     # the fusion leaves a branch unused (events-only or frames-only modality; a batch with no fresh frame)

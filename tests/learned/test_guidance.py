@@ -9,6 +9,7 @@ import torch
 from hybridstereo import ShapeError
 from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, GuidanceSettings, ModelSettingsError,
                                   classical_hints, modulate_cost, pool_hints, predict)
+from hybridstereo.learned._guidance import PRIOR_FLOOR, output_prior
 from hybridstereo.synthetic import blinking_dot_pair
 
 from .conftest import randomise_batchnorm, small_pair
@@ -198,7 +199,7 @@ def test_bad_hints_raise_typed_errors(net, net_plus):
     with pytest.raises(ShapeError, match="hints: expected a float array"):
         predict(left, right, model=net, hints=np.zeros((1, 64, 128), np.int32))
     for bad in ({"k": -1.0}, {"c": 0.0}, {"pooling": "mean"}, {"bins": "last"}, {"min_confidence": 2.0},
-                {"k": float("nan")}):
+                {"k": float("nan")}, {"where": "input"}):
         with pytest.raises(ModelSettingsError):
             GuidanceSettings(**bad)
 
@@ -229,3 +230,62 @@ def test_streaming_with_per_bin_hints_equals_the_windowed_model(net_plus):
         out = stream.push(lp[:, 1], rp[:, 1], hints=hints[:, 1])
         windowed = net_plus(lp, rp, hints=hints)
     assert torch.allclose(out, windowed, atol=1e-5)
+
+
+def test_output_prior_is_the_log_factor():
+    hints = torch.full((1, 4, 5), float("nan"))
+    conf = torch.zeros(1, 4, 5)
+    hints[0, 1, 2], conf[0, 1, 2] = 17.5, 0.6
+    hints[0, 3, 0], conf[0, 3, 0] = 60.0, 1.0  # outside max_disp = 48: no hint
+    prior = output_prior(hints, conf, max_disp=48, k=10.0, c=1.0)
+    assert prior.shape == (1, 48, 4, 5)
+    d = np.arange(48)
+    factor = 1 - 0.6 + 0.6 * 10.0 * np.exp(-(d - 17.5) ** 2 / (2 * 4.0 ** 2))
+    np.testing.assert_allclose(prior[0, :, 1, 2].numpy(), np.log(np.maximum(factor, PRIOR_FLOOR)), rtol=1e-5)
+    others = torch.ones(4, 5, dtype=torch.bool)
+    others[1, 2] = False
+    assert bool((prior[0][:, others] == 0).all())
+    # a fully confident hint damps far disparities to the floor, not to zero
+    full = output_prior(torch.full((1, 1, 1), 10.0), None, max_disp=48)
+    assert float(full.min()) == pytest.approx(math.log(PRIOR_FLOOR))
+
+
+def test_output_guidance_pulls_hinted_pixels_and_leaves_the_rest_exact(net, net_plus):
+    left, right = small_pair(seed=5)
+    hints = torch.full((1, 64, 128), float("nan"))
+    hints[0, 10:30, 40:100] = 8.0
+    hinted = torch.isfinite(hints[0])
+    output = GuidanceSettings(where="output")
+    with torch.no_grad():
+        plain = net(left, right)
+        guided = net(left, right, hints=hints, guidance=output)
+        both = net(left, right, hints=hints, guidance=GuidanceSettings(where="both"))
+        disp, conf = net.disparity_and_confidence(left, right, hints=hints, guidance=output)
+    # a confident hint with k = 10 and floor 1e-4 dominates the softmax of an untrained network
+    assert float((guided[0][hinted] - 8.0).abs().max()) < 0.5
+    assert float((plain[0][hinted] - 8.0).abs().mean()) > 2.0
+    assert torch.equal(guided[0][~hinted], plain[0][~hinted])  # the cost was not modulated
+    assert not torch.equal(both[0][~hinted], plain[0][~hinted])  # "both" also modulates the cost
+    assert torch.equal(disp, guided) and conf.shape == disp.shape
+    lp, rp = small_pair(bins=2, seed=6)
+    per_bin = torch.stack([torch.full_like(hints, 5.0), hints], dim=1)  # the reference (newest) bin's hints act
+    with torch.no_grad():
+        plus = net_plus(lp, rp, hints=per_bin, guidance=output)
+        plus_plain = net_plus(lp, rp)
+    assert float((plus[0][hinted] - 8.0).abs().max()) < 0.5
+    assert torch.equal(plus[0][~hinted], plus_plain[0][~hinted])
+
+
+def test_streaming_with_output_guidance_equals_the_windowed_model(net_plus):
+    from hybridstereo.learned import StreamingActiveEventNetPlus
+
+    lp, rp = small_pair(bins=2, seed=7)
+    hints = torch.full((1, 2, 64, 128), float("nan"))
+    hints[:, 0, :32], hints[:, 1, 16:] = 12.0, 20.0
+    guidance = GuidanceSettings(where="both")
+    stream = StreamingActiveEventNetPlus(net_plus)
+    with torch.no_grad():
+        stream.push(lp[:, 0], rp[:, 0], hints=hints[:, 0], guidance=guidance)
+        out = stream.push(lp[:, 1], rp[:, 1], hints=hints[:, 1], guidance=guidance)
+        windowed = net_plus(lp, rp, hints=hints, guidance=guidance)
+    assert torch.allclose(out, windowed, atol=1e-4)
