@@ -78,19 +78,28 @@ def linear_upsample_matrix(n_in: int, n_out: int) -> torch.Tensor:
 def upsample_cost(cost: torch.Tensor, matrix: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """Trilinear upsampling of ``[B, D', h, w]`` to ``[B, max_disp, H, W]``, done separably.
 
-    Linear along disparity (``matrix``, ``[max_disp, D']``) at low resolution, then bilinear in space.
-    Equal to ``F.interpolate(cost[:, None], (max_disp, H, W), mode="trilinear")`` up to float rounding,
-    cheaper, and exportable without 5-D resize.
+    Bilinear in space on the ``D'`` low-resolution planes, then linear along disparity (``matrix``,
+    ``[max_disp, D']``) as one matrix product (the two linear maps commute; resizing ``D'`` planes
+    instead of ``max_disp`` is 4× less work). Equal to ``F.interpolate(cost[:, None], (max_disp, H, W),
+    mode="trilinear")`` up to float rounding, cheaper, and exportable without 5-D resize.
     """
-    up_d = torch.einsum("kd,bdhw->bkhw", matrix.to(cost.dtype), cost)
-    return F.interpolate(up_d, size=size, mode="bilinear", align_corners=False)
+    up = F.interpolate(cost, size=size, mode="bilinear", align_corners=False)
+    b, d, h, w = up.shape
+    return torch.matmul(matrix.to(up.dtype), up.reshape(b, d, h * w)).reshape(b, -1, h, w)
 
 
 def soft_argmin(cost: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Disparity ``Σ_d d·softmax(cost)_d`` and the peak probability, both ``[B, H, W]``, from ``[B, D, H, W]``."""
-    prob = F.softmax(cost, dim=1)
-    d = torch.arange(cost.shape[1], dtype=prob.dtype, device=prob.device).reshape(1, -1, 1, 1)
-    return (prob * d).sum(dim=1), prob.amax(dim=1)
+    """Disparity ``Σ_d d·softmax(cost)_d`` and the peak probability, both ``[B, H, W]``, from ``[B, D, H, W]``.
+
+    In float32 whatever the input dtype. With ``e = exp(cost − max_d cost)`` the disparity is
+    ``Σ_d d·e_d / Σ_d e_d`` and the peak probability ``1 / Σ_d e_d`` (the peak of ``e`` is 1), so the
+    normalised probabilities are never stored (two passes over the volume instead of five).
+    """
+    cost = cost.float()
+    e = (cost - cost.amax(dim=1, keepdim=True)).exp_()
+    total = e.sum(dim=1)
+    d = torch.arange(cost.shape[1], dtype=e.dtype, device=e.device)
+    return torch.einsum("bdhw,d->bhw", e, d) / total, total.reciprocal()
 
 
 class Heads(nn.Module):

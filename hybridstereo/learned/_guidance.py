@@ -75,6 +75,12 @@ class GuidanceSettings:
         ActiveEventNet+ only, for hints given once per sample (``[B, H, W]``): ``"all"`` modulates
         every bin of the window with them (the scene moves little within T bins), ``"reference"``
         only the reference bin. Per-bin hints ``[B, T, H, W]`` are used as given.
+    where : str
+        Where the factor acts: ``"output"`` (default: the final disparity probabilities at full
+        resolution, each pixel's own hint, width ``4c`` px; for ActiveEventNet+ the reference bin's
+        hints), ``"cost"`` (the paper's place: the 1/4-resolution matching cost before aggregation,
+        pooled hints) or ``"both"``. Measured with the shipped weights (benchmarks/guidance.py):
+        ``"cost"`` made ActiveEventNet worse on 3 of 4 scenes, ``"output"`` better on all 4.
     """
 
     k: float = 10.0
@@ -82,7 +88,7 @@ class GuidanceSettings:
     pooling: str = "majority"
     min_confidence: float = 0.0
     bins: str = "all"
-    where: str = "cost"
+    where: str = "output"
 
     def __post_init__(self):
         for name in ("k", "c", "min_confidence"):

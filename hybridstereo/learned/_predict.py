@@ -28,6 +28,30 @@ def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
     return model
 
 
+def fold_batchnorm(model: torch.nn.Module) -> torch.nn.Module:
+    """Fold each BatchNorm2d that follows a Conv2d/ConvTranspose2d in an ``nn.Sequential`` into it, in place.
+
+    Inference only (``model`` must be in eval mode): the convolution takes the running statistics
+    and affine of the BatchNorm as weight scale and bias, the BatchNorm becomes ``nn.Identity``, so
+    outputs stay the same up to float rounding and one pass over each activation is saved. The
+    state dict changes (no BatchNorm keys, convolution biases): fold a network after loading its
+    weights, never before saving them.
+    """
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    if model.training:
+        raise ModelSettingsError("fold_batchnorm: the model is in training mode; call model.eval() first")
+    for module in list(model.modules()):
+        if not isinstance(module, torch.nn.Sequential):
+            continue
+        for i in range(len(module) - 1):
+            conv, bn = module[i], module[i + 1]
+            if isinstance(conv, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)) and type(bn) is torch.nn.BatchNorm2d:
+                module[i] = fuse_conv_bn_eval(conv, bn, transpose=isinstance(conv, torch.nn.ConvTranspose2d))
+                module[i + 1] = torch.nn.Identity()
+    return model
+
+
 def _resolve_model(model, weights, max_disp):
     if isinstance(model, (ActiveEventNet, ActiveEventNetPlus)):
         net = load_weights(weights, model) if weights is not None else model
@@ -245,8 +269,10 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     from ..events import EventStream
 
     net = _resolve_model(model, weights, max_disp)
-    if precision == "bf16" and net is not model:  # a network we loaded: free to change its layout
-        to_channels_last(net)
+    if net is not model:  # a network we loaded: free to fold its BatchNorms and change its layout
+        fold_batchnorm(net.eval())
+        if precision == "bf16":
+            to_channels_last(net)
     if return_confidence and not isinstance(net, ActiveEventNet):
         raise ModelSettingsError("return_confidence is offered for ActiveEventNet only")
     if isinstance(left, EventStream):

@@ -65,14 +65,14 @@ def test_fusion_method_takes_the_newest_frame_at_the_frame_rate(dataset, weights
     # 12.5 Hz keeps the last frame of each 80 ms period (80 and 120 ms): at 100 ms the 80 ms frame
     expected = predict(left, right, model=net, times_us=t, window_us=50_000, frames_left=fl[1:], frames_right=fr[1:],
                        frame_times_us=FRAME_TIMES_US[1:])
-    np.testing.assert_array_equal(method.predict(seq, t, 50_000), expected)
+    np.testing.assert_allclose(method.predict(seq, t, 50_000), expected, atol=1e-4)  # BatchNorm folded
     # at 25 Hz every frame is kept: the same 80 ms frame is the newest at 100 ms, but not at 50 ms
     at_25 = make_method("activeeventnet_plus_fusion", weights=weights["events+frames"], frame_rate_hz=25)
-    np.testing.assert_array_equal(at_25.predict(seq, t, 50_000), expected)
+    np.testing.assert_allclose(at_25.predict(seq, t, 50_000), expected, atol=1e-4)
     events_only = make_method("activeeventnet_plus_fusion", weights=weights["events+frames"], modality="events")
-    np.testing.assert_array_equal(events_only.predict(seq, t, 50_000),
-                                  predict(left, right, model=net, times_us=t, window_us=50_000))
-    assert not np.array_equal(events_only.predict(seq, t, 50_000), expected)
+    np.testing.assert_allclose(events_only.predict(seq, t, 50_000),
+                               predict(left, right, model=net, times_us=t, window_us=50_000), atol=1e-4)
+    assert not np.allclose(events_only.predict(seq, t, 50_000), expected, atol=1e-2)
 
 
 def test_frames_only_method_answers_nothing_before_the_first_frame(dataset, weights):

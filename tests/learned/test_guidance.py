@@ -67,7 +67,7 @@ def test_cost_volume_is_modulated_as_the_formula_says(net):
     try:
         with torch.no_grad():
             net(left, right)
-            net(left, right, hints=hints, hint_confidence=conf, guidance=GuidanceSettings(k=k, c=c))
+            net(left, right, hints=hints, hint_confidence=conf, guidance=GuidanceSettings(k=k, c=c, where="cost"))
     finally:
         handle.remove()
     raw, guided = seen
@@ -116,7 +116,7 @@ def test_a_hint_raises_the_softmax_probability_at_its_disparity(net):
     try:
         with torch.no_grad():
             net(left, right)
-            net(left, right, hints=hints)
+            net(left, right, hints=hints, guidance=GuidanceSettings(where="cost"))
     finally:
         handle.remove()
     raw, guided = seen
@@ -140,7 +140,7 @@ def test_guidance_reaches_the_output_and_gradients_flow(net_plus, device):
     with torch.no_grad():
         plain = model(left, right)
         guided = model(left, right, hints=hints)
-        ref_only = model(left, right, hints=hints, guidance=GuidanceSettings(bins="reference"))
+        ref_only = model(left, right, hints=hints, guidance=GuidanceSettings(bins="reference", where="cost"))
         per_bin = model(left, right, hints=hints.unsqueeze(1).expand(1, 2, 64, 128).clone())
     assert not torch.equal(plain, guided) and not torch.equal(guided, ref_only)
     assert torch.allclose(guided, per_bin)  # "all" = the same map given for every bin

@@ -200,3 +200,40 @@ def test_etc_cell_known_answer():
     xh = torch.cat((x, torch.zeros(1, 4, 2, 2)), dim=1)
     expected = torch.sigmoid(cell.gate(xh)) * torch.relu(cell.candidate(xh))
     assert torch.allclose(h, expected)
+
+
+def test_folded_batchnorm_gives_the_same_output():
+    from hybridstereo.learned import ActiveEventNetPlus, fold_batchnorm
+    from hybridstereo.learned._fusion import ActiveEventNetPlusFusion
+
+    from .conftest import randomise_batchnorm, small_pair
+
+    torch.manual_seed(3)
+    left, right = small_pair(seed=8)
+    lp, rp = small_pair(bins=2, seed=9)
+    for net, inputs in ((ActiveEventNet(max_disp=48), (left, right)),
+                        (ActiveEventNetPlus(max_disp=48, num_bins=2), (lp, rp)),
+                        (ActiveEventNetPlusFusion(max_disp=48, num_bins=2), (lp, rp))):
+        net = randomise_batchnorm(net).eval()
+        with torch.no_grad():
+            plain = net(*inputs)
+            n_bn = sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+            folded = fold_batchnorm(net)(*inputs)
+        left_bn = sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+        assert left_bn < n_bn / 4  # nearly every BatchNorm follows a convolution in a Sequential
+        assert torch.allclose(plain, folded, atol=1e-3), float((plain - folded).abs().max())
+    with pytest.raises(ModelSettingsError, match="training mode"):
+        fold_batchnorm(ActiveEventNet(max_disp=48))
+
+
+def test_soft_argmin_equals_the_softmax_formula():
+    from hybridstereo.learned._aggregation import soft_argmin
+
+    cost = torch.randn(2, 40, 5, 7, dtype=torch.float64) * 4
+    prob = torch.softmax(cost, dim=1)
+    disparity, peak = soft_argmin(cost.to(torch.bfloat16))
+    assert disparity.dtype == peak.dtype == torch.float32
+    disparity, peak = soft_argmin(cost)
+    d = torch.arange(40, dtype=torch.float64).reshape(1, -1, 1, 1)
+    assert torch.allclose(disparity.double(), (prob * d).sum(1), atol=1e-4)
+    assert torch.allclose(peak.double(), prob.amax(1), atol=1e-6)

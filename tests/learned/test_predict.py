@@ -110,8 +110,9 @@ def test_weights_round_trip_and_shipped_lookup(tiny_net, tmp_path, monkeypatch):
         assert torch.equal(v, rebuilt.state_dict()[k]), k
     left, right = small_pair()
     monkeypatch.setattr(_weights, "WEIGHTS_DIR", tmp_path)
-    assert np.array_equal(predict(left, right), predict(left, right, model=tiny_net))
-    assert np.array_equal(predict(left, right, weights=path), predict(left, right, model=tiny_net))
+    # a network predict loads itself has its BatchNorms folded into the convolutions: equal up to rounding
+    assert np.allclose(predict(left, right), predict(left, right, model=tiny_net), atol=1e-4)
+    assert np.allclose(predict(left, right, weights=path), predict(left, right, model=tiny_net), atol=1e-4)
 
 
 def test_corrupted_and_mismatched_files_raise_weights_error(tiny_net, tmp_path):
