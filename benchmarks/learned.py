@@ -12,6 +12,7 @@ ActiveEventNet+ against ActiveEventNet. Weights are random (latency does not dep
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import tempfile
 import time
@@ -20,7 +21,7 @@ from pathlib import Path
 import torch
 
 from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, CostVolume, StreamingActiveEventNetPlus,
-                                  export_onnx, to_channels_last)
+                                  export_onnx, fold_batchnorm, fuse_activations, to_channels_last)
 
 
 def median_ms(fn, *, repeats: int, warmup: int = 1) -> float:
@@ -71,11 +72,15 @@ def bench_network(height, width, max_disp, repeats, threads, onnx):
     net_cl = ActiveEventNet(max_disp=max_disp).eval()
     net_cl.load_state_dict(net.state_dict())
     net_cl = to_channels_last(net_cl)
+    folded = fold_batchnorm(copy.deepcopy(net))
+    fast = to_channels_last(fuse_activations(fold_batchnorm(copy.deepcopy(net))))  # what predict(bf16) runs
     cl = [t.contiguous(memory_format=torch.channels_last) for t in (left, right)]
     rows = [("eager loop fp32 (reference)", median_ms(lambda: loop(left, right), repeats=repeats)),
             ("eager batched fp32", median_ms(lambda: net(left, right), repeats=repeats)),
+            ("eager batched fp32, BatchNorm folded", median_ms(lambda: folded(left, right), repeats=repeats)),
             ("eager batched bf16 autocast", median_ms(bf16(lambda: net(left, right)), repeats=repeats)),
-            ("eager batched bf16, channels-last", median_ms(bf16(lambda: net_cl(*cl)), repeats=repeats))]
+            ("eager batched bf16, channels-last", median_ms(bf16(lambda: net_cl(*cl)), repeats=repeats)),
+            ("bf16, channels-last, BN+act fused (predict)", median_ms(bf16(lambda: fast(*cl)), repeats=repeats))]
     if onnx:
         import onnxruntime as ort
 

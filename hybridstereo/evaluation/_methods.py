@@ -92,7 +92,7 @@ def _census_pattern(max_disp: int) -> StreamMethod:
 
 def _learned(model: str, *, weights=None, precision: str = "fp32", device: str = "cpu", guided: bool = False,
              max_disp: int = CLASSICAL_MAX_DISP, guidance=None) -> StreamMethod:
-    from ..learned import classical_hints, fold_batchnorm, predict
+    from ..learned import classical_hints, fold_batchnorm, fuse_activations, predict
     from ..learned._predict import _resolve_model
 
     # as predict(model=...) resolves it: missing shipped weights raise MissingWeightsError saying how to
@@ -100,7 +100,7 @@ def _learned(model: str, *, weights=None, precision: str = "fp32", device: str =
     network = _resolve_model(model, weights, None).eval()
     num_bins = int(getattr(network.settings, "num_bins", 1))
     n_params = sum(p.numel() for p in network.parameters())
-    network = fold_batchnorm(network).to(device)
+    network = fuse_activations(fold_batchnorm(network)).to(device)
 
     def run(left, right, t_us, window_us, meta):
         hints = confidence = None
@@ -185,7 +185,7 @@ def _weights_frame_rate(weights) -> float | None:
 
 def _fusion(*, weights=None, precision: str = "fp32", device: str = "cpu", modality: str | None = None,
             frame_rate_hz: float | None = None) -> StreamMethod:
-    from ..learned import ModelSettingsError, fold_batchnorm, predict
+    from ..learned import ModelSettingsError, fold_batchnorm, fuse_activations, predict
     from ..learned._fusion import MODALITIES
     from ..learned._predict import _resolve_model
 
@@ -198,7 +198,7 @@ def _fusion(*, weights=None, precision: str = "fp32", device: str = "cpu", modal
         raise ModelSettingsError(f"modality {modality!r}: the weights were trained for {trained!r} (an "
                                  "'events+frames' network also runs as 'events'; otherwise train for the modality)")
     n_params = sum(p.numel() for p in network.parameters())
-    network = fold_batchnorm(network).to(device)
+    network = fuse_activations(fold_batchnorm(network)).to(device)
 
     def run(left, right, t_us, window_us, meta, frames):
         if frames is None and modality == "frames":  # no frame yet: no answer

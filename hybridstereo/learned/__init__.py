@@ -15,7 +15,8 @@ from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion, ActiveEventNetPlusFusionSettings, CostFusion, frames_to_tensor
 from ._guidance import GuidanceSettings, classical_hints, modulate_cost, pool_hints
 from ._models import ActiveEventNet, ActiveEventNetPlus
-from ._predict import fold_batchnorm, pad_for_network, predict, to_channels_last
+from ._inference import fold_batchnorm, fuse_activations, to_channels_last
+from ._predict import pad_for_network, predict
 from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
 from ._streaming import StreamingActiveEventNetPlus
 from ._weights import load_weights, save_weights, shipped_weights_path
@@ -24,5 +25,5 @@ __all__ = [
     "COST_VOLUMES", "MODALITIES", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusFusion",
     "ActiveEventNetPlusFusionSettings", "ActiveEventNetPlusSettings", "ActiveEventNetSettings", "CostFusion",
     "CostVolume", "GuidanceSettings", "MissingFramesError", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
-    "classical_hints", "export_onnx", "fold_batchnorm", "frames_to_tensor", "load_weights", "modulate_cost", "pad_for_network", "pool_hints", "predict", "save_weights", "shipped_weights_path", "to_channels_last",
+    "classical_hints", "export_onnx", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_weights", "modulate_cost", "pad_for_network", "pool_hints", "predict", "save_weights", "shipped_weights_path", "to_channels_last",
 ]

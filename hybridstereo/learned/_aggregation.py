@@ -83,7 +83,7 @@ def upsample_cost(cost: torch.Tensor, matrix: torch.Tensor, size: tuple[int, int
     instead of ``max_disp`` is 4× less work). Equal to ``F.interpolate(cost[:, None], (max_disp, H, W),
     mode="trilinear")`` up to float rounding, cheaper, and exportable without 5-D resize.
     """
-    up = F.interpolate(cost, size=size, mode="bilinear", align_corners=False)
+    up = F.interpolate(cost.contiguous(), size=size, mode="bilinear", align_corners=False)
     b, d, h, w = up.shape
     return torch.matmul(matrix.to(up.dtype), up.reshape(b, d, h * w)).reshape(b, -1, h, w)
 
@@ -95,8 +95,7 @@ def soft_argmin(cost: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     ``Σ_d d·e_d / Σ_d e_d`` and the peak probability ``1 / Σ_d e_d`` (the peak of ``e`` is 1), so the
     normalised probabilities are never stored (two passes over the volume instead of five).
     """
-    cost = cost.float()
-    e = (cost - cost.amax(dim=1, keepdim=True)).exp_()
+    e = (cost - cost.amax(dim=1, keepdim=True).float()).exp_()  # float32 from the first pass
     total = e.sum(dim=1)
     d = torch.arange(cost.shape[1], dtype=e.dtype, device=e.device)
     return torch.einsum("bdhw,d->bhw", e, d) / total, total.reciprocal()
@@ -119,7 +118,9 @@ class Heads(nn.Module):
 
         ``prior``: a log-prior ``[B, max_disp, H, W]`` added to the logits (output-stage guidance), or None.
         """
-        logits = upsample_cost(self.classifiers[index](cost), self.upsample, size)
+        scores = self.classifiers[index](cost)
+        with torch.autocast(cost.device.type, enabled=False):  # the full-resolution volume in float32
+            logits = upsample_cost(scores.float(), self.upsample, size)
         if prior is not None:
             logits = logits + prior.to(logits.dtype)
         return soft_argmin(logits)

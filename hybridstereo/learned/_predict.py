@@ -14,42 +14,11 @@ from ._data import keep_torch_threads
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import ActiveEventNetPlusFusion, frames_to_tensor
 from ._guidance import check_guidance
+from ._inference import fold_batchnorm, fuse_activations, to_channels_last
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._weights import MODELS, load_weights, shipped_weights_path
 
 PRECISIONS = ("fp32", "bf16")
-
-
-def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
-    """Store the 4-D convolution weights of ``model`` channels-last, in place (Conv3d weights stay as they are)."""
-    for p in model.parameters():
-        if p.ndim == 4:
-            p.data = p.data.contiguous(memory_format=torch.channels_last)
-    return model
-
-
-def fold_batchnorm(model: torch.nn.Module) -> torch.nn.Module:
-    """Fold each BatchNorm2d that follows a Conv2d/ConvTranspose2d in an ``nn.Sequential`` into it, in place.
-
-    Inference only (``model`` must be in eval mode): the convolution takes the running statistics
-    and affine of the BatchNorm as weight scale and bias, the BatchNorm becomes ``nn.Identity``, so
-    outputs stay the same up to float rounding and one pass over each activation is saved. The
-    state dict changes (no BatchNorm keys, convolution biases): fold a network after loading its
-    weights, never before saving them.
-    """
-    from torch.nn.utils.fusion import fuse_conv_bn_eval
-
-    if model.training:
-        raise ModelSettingsError("fold_batchnorm: the model is in training mode; call model.eval() first")
-    for module in list(model.modules()):
-        if not isinstance(module, torch.nn.Sequential):
-            continue
-        for i in range(len(module) - 1):
-            conv, bn = module[i], module[i + 1]
-            if isinstance(conv, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)) and type(bn) is torch.nn.BatchNorm2d:
-                module[i] = fuse_conv_bn_eval(conv, bn, transpose=isinstance(conv, torch.nn.ConvTranspose2d))
-                module[i + 1] = torch.nn.Identity()
-    return model
 
 
 def _resolve_model(model, weights, max_disp):
@@ -269,8 +238,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     from ..events import EventStream
 
     net = _resolve_model(model, weights, max_disp)
-    if net is not model:  # a network we loaded: free to fold its BatchNorms and change its layout
-        fold_batchnorm(net.eval())
+    if net is not model:  # a network we loaded: free to rewrite it for inference
+        fuse_activations(fold_batchnorm(net.eval()))
         if precision == "bf16":
             to_channels_last(net)
     if return_confidence and not isinstance(net, ActiveEventNet):

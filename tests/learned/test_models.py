@@ -203,7 +203,8 @@ def test_etc_cell_known_answer():
 
 
 def test_folded_batchnorm_gives_the_same_output():
-    from hybridstereo.learned import ActiveEventNetPlus, fold_batchnorm
+    from hybridstereo.learned import ActiveEventNetPlus, fold_batchnorm, fuse_activations
+    from hybridstereo.learned._inference import FusedConvActivation
     from hybridstereo.learned._fusion import ActiveEventNetPlusFusion
 
     from .conftest import randomise_batchnorm, small_pair
@@ -219,11 +220,18 @@ def test_folded_batchnorm_gives_the_same_output():
             plain = net(*inputs)
             n_bn = sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
             folded = fold_batchnorm(net)(*inputs)
+            fused = fuse_activations(net)(*inputs)
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                fused_bf16 = net(*inputs)
         left_bn = sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
         assert left_bn < n_bn / 4  # nearly every BatchNorm follows a convolution in a Sequential
+        assert sum(isinstance(m, FusedConvActivation) for m in net.modules()) > 20
         assert torch.allclose(plain, folded, atol=1e-3), float((plain - folded).abs().max())
-    with pytest.raises(ModelSettingsError, match="training mode"):
-        fold_batchnorm(ActiveEventNet(max_disp=48))
+        assert torch.allclose(plain, fused, atol=1e-3), float((plain - fused).abs().max())
+        assert float((plain - fused_bf16).abs().mean()) < 0.5  # bf16 through the fused path still works
+    for rewrite in (fold_batchnorm, fuse_activations):
+        with pytest.raises(ModelSettingsError, match="training mode"):
+            rewrite(ActiveEventNet(max_disp=48))
 
 
 def test_soft_argmin_equals_the_softmax_formula():

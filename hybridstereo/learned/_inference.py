@@ -1,0 +1,96 @@
+"""Inference-only rewrites of a network: folded BatchNorm, fused convolution + activation, channels-last.
+
+Each keeps the outputs up to float rounding and changes the module tree or the state dict, so apply
+them to a network after loading its weights (``predict`` and ``hybridstereo eval`` do so for the
+networks they load themselves), never to one you will train or save.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+from ._errors import ModelSettingsError
+
+
+def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
+    """Store the 4-D convolution weights of ``model`` channels-last, in place (Conv3d weights stay as they are)."""
+    for p in model.parameters():
+        if p.ndim == 4:
+            p.data = p.data.contiguous(memory_format=torch.channels_last)
+    return model
+
+
+def fold_batchnorm(model: torch.nn.Module) -> torch.nn.Module:
+    """Fold each BatchNorm2d that follows a Conv2d/ConvTranspose2d in an ``nn.Sequential`` into it, in place.
+
+    Inference only (``model`` must be in eval mode): the convolution takes the running statistics
+    and affine of the BatchNorm as weight scale and bias, the BatchNorm becomes ``nn.Identity``, so
+    outputs stay the same up to float rounding and one pass over each activation is saved. The
+    state dict changes (no BatchNorm keys, convolution biases): fold a network after loading its
+    weights, never before saving them.
+    """
+    if model.training:
+        raise ModelSettingsError("fold_batchnorm: the model is in training mode; call model.eval() first")
+    for module in list(model.modules()):
+        if not isinstance(module, torch.nn.Sequential):
+            continue
+        for i in range(len(module) - 1):
+            conv, bn = module[i], module[i + 1]
+            if isinstance(conv, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)) and type(bn) is torch.nn.BatchNorm2d:
+                module[i] = fuse_conv_bn_eval(conv, bn, transpose=isinstance(conv, torch.nn.ConvTranspose2d))
+                module[i + 1] = torch.nn.Identity()
+    return model
+
+
+#: Activation modules the fused convolution absorbs: ``(oneDNN post-op, its scalars)``.
+_POST_OPS = {torch.nn.ReLU: ("relu", []), torch.nn.ReLU6: ("hardtanh", [0.0, 6.0])}
+
+
+def _pointwise_available() -> bool:
+    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
+
+
+class FusedConvActivation(torch.nn.Module):
+    """A Conv2d and the ReLU/ReLU6 after it as one oneDNN call on CPU (one pass over the output).
+
+    Under CPU autocast the input, weight and bias are cast to the autocast dtype first, as autocast
+    would for the convolution. On other devices, or without oneDNN, it runs the two modules.
+    """
+
+    def __init__(self, conv: torch.nn.Conv2d, activation: torch.nn.Module):
+        super().__init__()
+        self.conv, self.activation = conv, activation
+        self.post_op, self.scalars = _POST_OPS[type(activation)]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        conv = self.conv
+        if x.device.type != "cpu" or torch.is_grad_enabled() or not _pointwise_available():
+            return self.activation(conv(x))
+        dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else x.dtype
+        bias = None if conv.bias is None else conv.bias.to(dtype)
+        return torch.ops.mkldnn._convolution_pointwise(
+            x.to(dtype), conv.weight.to(dtype), bias, list(conv.padding), list(conv.stride), list(conv.dilation),
+            conv.groups, self.post_op, self.scalars, "")
+
+
+def fuse_activations(model: torch.nn.Module) -> torch.nn.Module:
+    """Replace each Conv2d followed (after any ``nn.Identity``) by a ReLU/ReLU6 in an ``nn.Sequential`` with
+    :class:`FusedConvActivation`, in place; eval mode only. Run :func:`fold_batchnorm` first (a
+    BatchNorm between the two blocks the fusion)."""
+    if model.training:
+        raise ModelSettingsError("fuse_activations: the model is in training mode; call model.eval() first")
+    for module in list(model.modules()):
+        if not isinstance(module, torch.nn.Sequential):
+            continue
+        for i in range(len(module)):
+            conv = module[i]
+            if type(conv) is not torch.nn.Conv2d or conv.padding_mode != "zeros" or isinstance(conv.padding, str):
+                continue
+            j = i + 1
+            while j < len(module) and isinstance(module[j], torch.nn.Identity):
+                j += 1
+            if j < len(module) and type(module[j]) in _POST_OPS:
+                module[i] = FusedConvActivation(conv, module[j])
+                module[j] = torch.nn.Identity()
+    return model
