@@ -42,9 +42,9 @@ def census_transform(img, *, window: str = "9x7", reference: str = "mean") -> np
     arr = np.asarray(img)
     if arr.ndim != 2 or arr.dtype != np.uint8:
         raise ShapeError(f"img: expected a uint8 array [H, W], found {arr.dtype} with shape {arr.shape}")
-    out = np.empty(arr.shape, dtype=np.uint64)
-    K.census_kernel(np.ascontiguousarray(arr), win_h, win_w, reference == "mean", out)
-    return out
+    out = np.empty((1,) + arr.shape, dtype=np.uint64)
+    K.census_kernel(np.ascontiguousarray(arr)[None], win_h, win_w, reference == "mean", out)
+    return out[0]
 
 
 def hamming_cost_volume(codes_left, codes_right, *, max_disp: int, n_bits: int) -> np.ndarray:
@@ -187,8 +187,9 @@ class CensusMatcher:
             return
         h, w = shape
         d = self.settings.max_disp
-        self._codes_l = np.empty((h, w), np.uint64)
-        self._codes_r = np.empty((h, w), np.uint64)
+        self._pair = np.empty((2, h, w), np.uint8)
+        self._codes = np.empty((2, h, w), np.uint64)  # left, right
+        self._codes_l, self._codes_r = self._codes
         self._agg = np.empty((h, w, d), np.uint16)
         if self.settings.paths == 4:
             self._paths = np.empty((2, 2, w, d + 3), np.uint16)
@@ -198,16 +199,17 @@ class CensusMatcher:
             self._right_key = np.empty((1, h, w), np.uint32)
             self._best_d = np.empty((h, w), np.int16)
         self._labels = np.empty((h, w), np.int32)
-        self._pending = np.empty(h * w, np.int32)
-        self._members = np.empty(h * w, np.int32)
+        self._pending = np.empty((2, h * w), np.int32)
+        self._members = np.empty((2, h * w), np.int32)
         self._shape = shape
 
     def _census(self, left, right) -> None:
         s = self.settings
         h, w = _window_shape(s.window)
         use_mean = s.reference == "mean"
-        K.census_kernel(left, h, w, use_mean, self._codes_l)
-        K.census_kernel(right, h, w, use_mean, self._codes_r)
+        self._pair[0] = left
+        self._pair[1] = right
+        K.census_kernel(self._pair, h, w, use_mean, self._codes)
 
     def _sgm4(self, left, select: bool, disp, conf) -> None:
         s = self.settings
@@ -288,9 +290,8 @@ class CensusMatcher:
                 disp[flat] = np.nan
                 conf[flat] = 0.0
         if s.speckle_window > 0:
-            K.speckle_kernel(disp, s.speckle_window, np.float32(s.speckle_range), self._labels, self._pending,
+            K.speckle_kernel(disp, conf, s.speckle_window, np.float32(s.speckle_range), self._labels, self._pending,
                              self._members)
-            conf[np.isnan(disp)] = 0.0
         return (disp, conf) if return_confidence else disp
 
 

@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 _SENTINEL = np.uint16(0x7FFF)  # path cost outside [0, D); + P1 (<= 1000) fits uint16
 _ROWS = 4  # rows swept together by the horizontal pass (hides the path recurrence latency)
+_RIGHT_COPIES = 4  # copies of the right view's running minimum in the selection (see _sgm4_second)
 
 
 @intrinsic
@@ -32,37 +35,120 @@ def _popcount64(typingctx, value):
     return sig, codegen
 
 
+def _tag_count(d_hi, d_lo) -> int:
+    """D from the types of the two tuples made by :func:`disparity_tag`."""
+    return (len(d_hi) - 1) * 16 + len(d_lo) - 1
+
+
+def _vector_at(context, builder, aryty, ary, offset, n):
+    """Pointer to ``n`` elements of a 1-D array from ``offset`` on, typed as one LLVM vector."""
+    data = context.make_array(aryty)(context, builder, value=ary).data
+    ptr = builder.gep(data, [ir.Constant(ir.IntType(64), offset)])
+    return builder.bitcast(ptr, ir.VectorType(data.type.pointee, n).as_pointer())
+
+
+def _make_vector_step(mode: str):
+    """SGM path step on whole D-vectors of LLVM IR (D a compile-time constant from the tag).
+
+    The same integers as :func:`_make_path_step` (``mode`` "set"/"add": ``acc`` = / +=
+    the new path costs) or :func:`_path_step_sum` ("sum": ``dst = src`` + new path
+    costs). Written as vector loads, operations and stores, because the loop form makes
+    LLVM test at run time, before every step, whether the buffers overlap (they never
+    do): that test cost about as much as the step itself.
+    """
+
+    def codegen(context, builder, sig, args):
+        n = _tag_count(sig.args[-2], sig.args[-1])
+        u16 = ir.IntType(16)
+        vty = ir.VectorType(u16, n)
+        a = dict(zip(("cost", "prev", "cur", "acc", "dst") if mode == "sum" else ("cost", "prev", "cur", "acc"),
+                     zip(sig.args, args)))
+        p1 = context.cast(builder, args[-4], sig.args[-4], types.uint16)
+        p2 = context.cast(builder, args[-3], sig.args[-3], types.uint16)
+
+        def vec(name, offset, count=n):
+            return _vector_at(context, builder, *a[name], offset, count)
+
+        def splat(x):
+            one = builder.insert_element(ir.Constant(vty, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
+            return builder.shuffle_vector(one, ir.Constant(vty, ir.Undefined),
+                                          ir.Constant(ir.VectorType(ir.IntType(32), n), [0] * n))
+
+        def umin(x, y):
+            return builder.select(builder.icmp_unsigned("<", x, y), x, y)
+
+        prev_data = context.make_array(a["prev"][0])(context, builder, value=a["prev"][1]).data
+        minprev = builder.load(builder.gep(prev_data, [ir.Constant(ir.IntType(64), n + 2)]), align=2)
+        left = builder.load(vec("prev", 0), align=2)
+        mid = builder.load(vec("prev", 1), align=2)
+        right = builder.load(vec("prev", 2), align=2)
+        m = umin(umin(mid, splat(builder.add(minprev, p2))), builder.add(umin(left, right), splat(p1)))
+        cost = builder.zext(builder.load(vec("cost", 0), align=1), vty)
+        v = builder.add(builder.sub(m, splat(minprev)), cost)
+        builder.store(v, vec("cur", 1), align=2)
+        if mode == "set":
+            builder.store(v, vec("acc", 0), align=2)
+        else:
+            total = builder.add(builder.load(vec("acc", 0), align=2), v)
+            builder.store(total, vec("dst" if mode == "sum" else "acc", 0), align=2)
+        reduce_fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(u16, [vty]),
+                                                   f"llvm.vector.reduce.umin.v{n}i16")
+        mn = builder.call(reduce_fn, [v])
+        cur_data = context.make_array(a["cur"][0])(context, builder, value=a["cur"][1]).data
+        builder.store(mn, builder.gep(cur_data, [ir.Constant(ir.IntType(64), n + 2)]), align=2)
+        return mn
+
+    if mode == "sum":
+        def step(typingctx, cost, prev, cur, src, dst, p1, p2, d_hi, d_lo):
+            return types.uint16(cost, prev, cur, src, dst, p1, p2, d_hi, d_lo), codegen
+    else:
+        def step(typingctx, cost, prev, cur, acc, p1, p2, d_hi, d_lo):
+            return types.uint16(cost, prev, cur, acc, p1, p2, d_hi, d_lo), codegen
+
+    return intrinsic(step)
+
+
+_vector_step_set = _make_vector_step("set")
+_vector_step_add = _make_vector_step("add")
+_vector_step_sum = _make_vector_step("sum")  # (cost, prev, cur, src, dst, p1, p2, d_hi, d_lo)
+
+
 # ----------------------------------------------------------------------------- census
 @nb.njit(parallel=True, cache=True)
-def census_kernel(img, win_h, win_w, use_mean, out):
-    """Census codes of a uint8 image (replicated border).
+def census_kernel(imgs, win_h, win_w, use_mean, out):
+    """Census codes of uint8 images ``imgs[N, H, W]`` into ``out[N, H, W]`` (replicated border).
 
     Bit k (row-major over the window, centre skipped) is 1 when the neighbour is
     brighter than the reference: the centre pixel (``use_mean=False``) or the window
     mean (``use_mean=True``, compared as ``n·I > sum`` in integers). The window has at
     most 65 pixels (a 64-bit code), so ``n·I`` and the sum fit int16 and the codes
     are built as four uint16 planes of 16 bits (16 lanes per AVX2 vector instead of 4).
+    The rows of all images run in one parallel loop (one loop pads them first).
     """
-    h, w = img.shape
+    n_img, h, w = imgs.shape
     ry = win_h // 2
     rx = win_w // 2
     n = win_h * win_w
     n_bits = n - 1
     wp = w + 2 * rx
-    pad = np.empty((h + 2 * ry, wp), np.int16)
-    for yp in nb.prange(h + 2 * ry):
-        y = min(max(yp - ry, 0), h - 1)
+    hp = h + 2 * ry
+    pad = np.empty((n_img, hp, wp), np.int16)
+    for task in nb.prange(n_img * hp):
+        src = imgs[task // hp, min(max(task % hp - ry, 0), h - 1)]
+        row = pad[task // hp, task % hp]
         for xp in range(wp):
-            pad[yp, xp] = np.int16(img[y, min(max(xp - rx, 0), w - 1)])
+            row[xp] = np.int16(src[min(max(xp - rx, 0), w - 1)])
     scale = np.int16(n if use_mean else 1)
-    for y in nb.prange(h):
+    for task in nb.prange(n_img * h):
+        y = task % h
+        rows = pad[task // h, y:y + win_h]
         ref = np.empty(w, np.int16)
         planes = np.zeros((4, w), np.uint16)  # plane j holds code bits 16 j … 16 j + 15
         scaled = np.empty(wp, np.int16)
         if use_mean:
             col = np.zeros(wp, np.int16)
             for dy in range(win_h):
-                src = pad[y + dy]
+                src = rows[dy]
                 for xp in range(wp):
                     col[xp] = np.int16(col[xp] + src[xp])
             for x in range(w):
@@ -71,12 +157,12 @@ def census_kernel(img, win_h, win_w, use_mean, out):
                 for x in range(w):
                     ref[x] = np.int16(ref[x] + col[x + dx])
         else:
-            src = pad[y + ry]
+            src = rows[ry]
             for x in range(w):
                 ref[x] = src[x + rx]
         k = 0
         for dy in range(win_h):
-            src = pad[y + dy]
+            src = rows[dy]
             for xp in range(wp):
                 scaled[xp] = np.int16(src[xp] * scale)
             for dx in range(win_w):
@@ -87,9 +173,10 @@ def census_kernel(img, win_h, win_w, use_mean, out):
                 for x in range(w):
                     bit = np.uint16(1) if scaled[x + dx] > ref[x] else np.uint16(0)
                     plane[x] = np.uint16(np.uint16(plane[x] << np.uint16(1)) | bit)
+        codes = out[task // h, y]
         for x in range(w):
-            out[y, x] = ((np.uint64(planes[3, x]) << np.uint64(48)) | (np.uint64(planes[2, x]) << np.uint64(32))
-                         | (np.uint64(planes[1, x]) << np.uint64(16)) | np.uint64(planes[0, x]))
+            codes[x] = ((np.uint64(planes[3, x]) << np.uint64(48)) | (np.uint64(planes[2, x]) << np.uint64(32))
+                        | (np.uint64(planes[1, x]) << np.uint64(16)) | np.uint64(planes[0, x]))
 
 
 @nb.njit(cache=True, inline="always")
@@ -135,7 +222,7 @@ def _make_path_step(accumulate: bool):
         base = np.uint16(minprev + np.uint16(p2))
         mn = np.uint16(0x7FFF)
         for d in range(n_disp):
-            m = min(min(prev[d + 1], np.uint16(prev[d] + q1)), min(np.uint16(prev[d + 2] + q1), base))
+            m = min(min(prev[d + 1], base), np.uint16(min(prev[d], prev[d + 2]) + q1))
             v = np.uint16(np.uint16(m - minprev) + np.uint16(cost[d]))
             cur[d + 1] = v
             if accumulate:
@@ -232,7 +319,7 @@ def _path_step_sum(cost, prev, cur, src, dst, p1, p2, n_disp):
     base = np.uint16(minprev + np.uint16(p2))
     mn = np.uint16(0x7FFF)
     for d in range(n_disp):
-        m = min(min(prev[d + 1], np.uint16(prev[d] + q1)), min(np.uint16(prev[d + 2] + q1), base))
+        m = min(min(prev[d + 1], base), np.uint16(min(prev[d], prev[d + 2]) + q1))
         v = np.uint16(np.uint16(m - minprev) + np.uint16(cost[d]))
         cur[d + 1] = v
         dst[d] = np.uint16(src[d] + v)
@@ -346,6 +433,20 @@ def _path_step_final(cost, prev, cur, src, fin, p1, p2, n_disp, d16, xs16, rcost
 
 
 @nb.njit(cache=True, inline="always")
+def _merge_right(rcost, rdisp):
+    """Fold the copies ``rcost/rdisp[1:]`` into copy 0: the smaller cost wins, the smaller d on a tie."""
+    for k in range(1, rcost.shape[0]):
+        for i in range(rcost.shape[1]):
+            c0 = rcost[0, i]
+            d0 = rdisp[0, i]
+            c = rcost[k, i]
+            dk = rdisp[k, i]
+            take = (c < c0) | ((c == c0) & (dk < d0))
+            rcost[0, i] = c if take else c0
+            rdisp[0, i] = dk if take else d0
+
+
+@nb.njit(cache=True, inline="always")
 def _refine_pixel(fin, best, xs16, d16, n_disp, uniqueness, subpixel):
     """Selection of pixel x = ``xs16`` from its final costs ``fin[D]`` (valid for d <= x) and their minimum.
 
@@ -424,7 +525,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
             for r in range(rows):
                 y = np.uint64(y_first + step * (i0 + r))
                 p2 = p2_lut[0] if xs == 0 else _p2_at(img, y, x, y, np.uint64(xs - 1), p2_lut)
-                _path_step_set(crow[r, x], prev[r], cur[r], hsum[r, x], p1, p2, n_disp)
+                _vector_step_set(crow[r, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
             prev, cur = cur, prev
         for r in range(rows):
             _reset_path(prev[r], n_disp)
@@ -434,7 +535,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
             for r in range(rows):
                 y = np.uint64(y_first + step * (i0 + r))
                 p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
-                _path_step_add(crow[r, x], prev[r], cur[r], hsum[r, x], p1, p2, n_disp)
+                _vector_step_add(crow[r, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
             prev, cur = cur, prev
         for r in range(rows):
             i = i0 + r
@@ -445,7 +546,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
             for xs in range(w):
                 x = np.uint64(xs)
                 p2 = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                _path_step_sum(crow[r, x], vp[x], vc[x], hsum[r, x], agg[y, x], p1, p2, n_disp)
+                _vector_step_sum(crow[r, x], vp[x], vc[x], hsum[r, x], agg[y, x], p1, p2, d_hi, d_lo)
 
 
 @nb.njit(cache=True)
@@ -468,9 +569,11 @@ def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, 
     crow = np.empty((w, n_disp), np.uint8)
     fin = np.empty(n_disp, np.uint16)
     # right view's running minimum cost and its d, stored reversed (index W - 1 - x_right) so that each
-    # left pixel lowers a contiguous run; the last D entries catch the d > x that do not exist
-    rcost = np.empty(w + n_disp, np.uint16)
-    rdisp = np.empty(w + n_disp, np.uint16)
+    # left pixel lowers a contiguous run; the last D entries catch the d > x that do not exist. Pixel x
+    # updates copy x % _RIGHT_COPIES: the run of pixel x + 1 then starts one element before the run just
+    # stored in another copy, not in the same one (an overlapping, misaligned reload stalls store forwarding)
+    rcost = np.empty((_RIGHT_COPIES, w + n_disp), np.uint16)
+    rdisp = np.empty((_RIGHT_COPIES, w + n_disp), np.uint16)
     best_d = np.empty(w, np.int64)
     d16 = np.arange(n_disp).astype(np.uint16)  # d as a loaded vector, not a 64-bit induction variable
     vs = state[part]
@@ -483,7 +586,8 @@ def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, 
         vp = vs[i % 2]
         vc = vs[1 - i % 2]
         if select:
-            rcost[:] = np.uint16(0xFFFF)
+            rcost[:, :] = np.uint16(0xFFFF)
+            rdisp[:, :] = 0
             drow = disp[y]
             crow_conf = conf[y]
             for xs in range(w):
@@ -491,27 +595,28 @@ def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, 
                 xs16 = np.uint16(xs)
                 p2 = _p2_at(img, yu, x, yp, x, p2_lut)
                 base = w - 1 - xs
+                copy = xs % _RIGHT_COPIES
                 best = _path_step_final(crow[x], vp[x], vc[x], agg[yu, x], fin, p1, p2, n_disp, d16, xs16,
-                                        rcost[base:base + n_disp], rdisp[base:base + n_disp])
+                                        rcost[copy, base:base + n_disp], rdisp[copy, base:base + n_disp])
                 bd, value, margin = _refine_pixel(fin, best, xs16, d16, n_disp, uniqueness, subpixel)
                 best_d[xs] = bd
                 drow[xs] = value
                 crow_conf[xs] = margin
+            _merge_right(rcost, rdisp)
             codes = cl[y]
             for xs in range(w):  # left-right check (the right view's minima are final now), texture check
                 bd = best_d[xs]
                 flat = _popcount64(codes[xs]) < np.uint64(min_bits)
-                lr_bad = False
-                if bd >= 0 and lr_max_diff >= 0:
-                    lr_bad = abs(np.int64(rdisp[w - 1 - (xs - bd)]) - bd) > lr_max_diff
-                if flat or lr_bad:
-                    drow[xs] = np.nan
-                    crow_conf[xs] = 0.0
+                right_d = np.int64(rdisp[0, w - 1 - (xs - max(bd, 0))])
+                lr_bad = (bd >= 0) & (lr_max_diff >= 0) & (abs(right_d - bd) > lr_max_diff)
+                bad = flat | lr_bad  # branch-free: which pixels fail is data-dependent
+                drow[xs] = np.float32(np.nan) if bad else drow[xs]
+                crow_conf[xs] = np.float32(0.0) if bad else crow_conf[xs]
         else:
             for xs in range(w):
                 x = np.uint64(xs)
                 p2 = _p2_at(img, yu, x, yp, x, p2_lut)
-                _path_step_sum(crow[x], vp[x], vc[x], agg[yu, x], agg[yu, x], p1, p2, n_disp)
+                _vector_step_sum(crow[x], vp[x], vc[x], agg[yu, x], agg[yu, x], p1, p2, d_hi, d_lo)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -615,51 +720,126 @@ def select_kernel(agg, uniqueness, subpixel, disp, conf, best_d, right_key):
             _right_keys(fin, dm, xs, rk)
 
 
-@nb.njit(cache=True)
-def speckle_kernel(disp, max_size, max_diff, labels, pending, members):
-    """Set to NaN the 4-connected regions (|Δd| ≤ ``max_diff``) smaller than ``max_size``.
+@nb.njit(cache=True, inline="always")
+def _speckle_half(disp, conf, y_lo, y_hi, seam_y, max_size, max_diff, labels, pending, members, seam_node,
+                  node_size, kept):
+    """Flood fill of the regions inside rows ``[y_lo, y_hi)``; see :func:`speckle_kernel`.
 
-    ``labels`` (int32 ``[H, W]``), ``pending`` and ``members`` (int32 ``[H·W]``) are
-    scratch buffers. Returns the number of pixels removed.
+    Regions smaller than ``max_size`` that miss row ``seam_y`` are removed at once. A
+    region on the seam row gets one node per seam pixel (``seam_node[x]``, the first
+    such pixel's node carrying the region's size in ``node_size``); the small ones keep
+    their pixels in ``members`` and are listed in ``kept`` (start, count, node) for the
+    merge. Returns (pixels removed, regions listed).
     """
     h, w = disp.shape
-    labels[:, :] = 0
     removed = 0
-    n_label = 0
-    for y0 in range(h):
+    n_kept = 0
+    used = 0  # members[:used] hold the pixels of the listed regions
+    for y0 in range(y_lo, y_hi):
         for x0 in range(w):
             if labels[y0, x0] != 0 or np.isnan(disp[y0, x0]):
                 continue
-            n_label += 1
-            labels[y0, x0] = n_label
+            label = y0 * w + x0 + 1
+            labels[y0, x0] = label
             pending[0] = y0 * w + x0
             top = 1
             count = 0
+            first_node = -1
             while top > 0:
                 top -= 1
                 idx = pending[top]
-                members[count] = idx
+                members[used + count] = idx
                 count += 1
                 y = idx // w
                 x = idx - y * w
+                if y == seam_y:
+                    seam_node[x] = x if first_node < 0 else first_node
+                    first_node = seam_node[x]
                 dv = disp[y, x]
                 for k in range(4):
                     yy = y + (1 if k == 0 else (-1 if k == 1 else 0))
                     xx = x + (1 if k == 2 else (-1 if k == 3 else 0))
-                    if yy < 0 or yy >= h or xx < 0 or xx >= w or labels[yy, xx] != 0:
+                    if yy < y_lo or yy >= y_hi or xx < 0 or xx >= w or labels[yy, xx] != 0:
                         continue
                     nv = disp[yy, xx]
                     if np.isnan(nv) or abs(nv - dv) > max_diff:
                         continue
-                    labels[yy, xx] = n_label
+                    labels[yy, xx] = label
                     pending[top] = yy * w + xx
                     top += 1
-            if count < max_size:
+            if first_node >= 0:
+                node_size[first_node] = count
+                if count < max_size:
+                    kept[n_kept, 0] = used
+                    kept[n_kept, 1] = count
+                    kept[n_kept, 2] = first_node
+                    n_kept += 1
+                    used += count
+            elif count < max_size:
                 removed += count
-                for i in range(count):
+                for i in range(used, used + count):
                     idx = members[i]
                     y = idx // w
                     disp[y, idx - y * w] = np.nan
+                    conf[y, idx - y * w] = 0.0
+    return removed, n_kept
+
+
+@nb.njit(cache=True, inline="always")
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@nb.njit(parallel=True, cache=True)
+def speckle_kernel(disp, conf, max_size, max_diff, labels, pending, members):
+    """Set to NaN (and ``conf`` to 0) the 4-connected regions (|Δd| ≤ ``max_diff``) smaller than ``max_size``.
+
+    The top and bottom halves are filled in parallel; the regions that meet at the
+    seam between them are then joined (union-find over the seam pixels) and removed
+    when their joined size is too small. ``labels`` (int32 ``[H, W]``), ``pending`` and
+    ``members`` (int32 ``[2, H·W]``, one row per half) are scratch buffers. Returns the
+    number of pixels removed.
+    """
+    h, w = disp.shape
+    mid = h // 2  # halves [0, mid) and [mid, h); mid = 0 leaves one part
+    labels[:, :] = 0
+    seam_node = np.full((2, w), -1, np.int64)
+    node_size = np.zeros(2 * w, np.int64)
+    kept = np.empty((2, w, 3), np.int64)
+    counts = np.zeros((2, 2), np.int64)  # (removed, regions listed) per half
+    for part in nb.prange(2):
+        y_lo = 0 if part == 0 else mid
+        y_hi = mid if part == 0 else h
+        seam_y = mid - 1 if part == 0 else mid
+        removed, n_kept = _speckle_half(disp, conf, y_lo, y_hi, seam_y, max_size, max_diff, labels, pending[part],
+                                        members[part], seam_node[part], node_size[part * w:(part + 1) * w],
+                                        kept[part])
+        counts[part, 0] = removed
+        counts[part, 1] = n_kept
+    removed = counts[0, 0] + counts[1, 0]
+    parent = np.arange(2 * w)
+    for x in range(w):  # nodes of one region on one side are joined already; join across the seam
+        a = seam_node[0, x]
+        b = seam_node[1, x]
+        if a >= 0 and b >= 0 and abs(disp[mid, x] - disp[mid - 1, x]) <= max_diff:
+            ra = _root(parent, a)
+            rb = _root(parent, w + b)
+            if ra != rb:
+                parent[rb] = ra
+                node_size[ra] += node_size[rb]
+    for part in range(2):
+        for j in range(counts[part, 1]):
+            start, count, node = kept[part, j, 0], kept[part, j, 1], kept[part, j, 2]
+            if node_size[_root(parent, part * w + node)] < max_size:
+                removed += count
+                for i in range(start, start + count):
+                    idx = members[part, i]
+                    y = idx // w
+                    disp[y, idx - y * w] = np.nan
+                    conf[y, idx - y * w] = 0.0
     return removed
 
 

@@ -98,15 +98,26 @@ def test_full_matcher_matches_reference_pipeline(rng, paths, threads):
     np.testing.assert_allclose(c, c_ref, atol=1e-6)
 
 
-def test_speckle_matches_reference(rng):
-    disp = rng.integers(0, 4, (20, 25)).astype(np.float32)
-    disp[rng.random((20, 25)) < 0.2] = np.nan
-    expected = ref.speckle_reference(disp, 6, 0.0)
+@pytest.mark.parametrize("levels, max_size", [(4, 6), (2, 40), (2, 400)])  # 2 levels: regions across the seam
+@pytest.mark.parametrize("threads", [1, 2])
+def test_speckle_matches_reference(rng, levels, max_size, threads):
+    import numba
+
+    disp = rng.integers(0, levels, (21, 25)).astype(np.float32)
+    disp[rng.random((21, 25)) < 0.2] = np.nan
+    expected = ref.speckle_reference(disp, max_size, 0.0)
     out = disp.copy()
-    removed = K.speckle_kernel(out, 6, np.float32(0.0), np.empty((20, 25), np.int32), np.empty(500, np.int32),
-                               np.empty(500, np.int32))
+    conf = np.ones_like(disp)
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        removed = K.speckle_kernel(out, conf, max_size, np.float32(0.0), np.empty((21, 25), np.int32),
+                                   np.empty((2, 525), np.int32), np.empty((2, 525), np.int32))
+    finally:
+        numba.set_num_threads(old)
     np.testing.assert_array_equal(out, expected)
     assert removed == np.isnan(expected).sum() - np.isnan(disp).sum() > 0
+    np.testing.assert_array_equal(conf == 0, np.isnan(expected) & ~np.isnan(disp))  # conf cleared where removed
 
 
 def test_known_shift_is_recovered(rng):
