@@ -113,6 +113,79 @@ _vector_step_add = _make_vector_step("add")
 _vector_step_sum = _make_vector_step("sum")  # (cost, prev, cur, src, dst, p1, p2, d_hi, d_lo)
 
 
+@intrinsic
+def _vector_step_select(typingctx, cost, prev, cur, src, fin, rcost, rdisp, p1, p2, xs, d_hi, d_lo):
+    """Last path step of pixel x = ``xs`` with the vector part of its selection, in LLVM IR.
+
+    Like the "sum" vector step into ``fin`` (``fin[d] = src[d]`` + new path cost);
+    lowers the right view's running minimum ``rcost[d]`` (setting ``rdisp[d] = d``
+    where it drops, so ties keep the d seen first) for the right pixel x - d; and
+    returns, over the disparities d <= x that exist (``xs`` is x capped at D), (best cost, the smallest d of that
+    cost, the best cost outside that d ± 1; 0xFFFF when there is none), all uint16.
+    """
+    ret = types.UniTuple(types.uint16, 3)
+
+    def codegen(context, builder, sig, args):
+        n = _tag_count(sig.args[-2], sig.args[-1])
+        u16 = ir.IntType(16)
+        vty = ir.VectorType(u16, n)
+        a = dict(zip(("cost", "prev", "cur", "src", "fin", "rcost", "rdisp"), zip(sig.args, args)))
+        q1, q2, x = (context.cast(builder, args[k], sig.args[k], types.uint16) for k in (7, 8, 9))
+
+        def vec(name, offset):
+            return _vector_at(context, builder, *a[name], offset, n)
+
+        def splat(value):
+            one = builder.insert_element(ir.Constant(vty, ir.Undefined), value, ir.Constant(ir.IntType(32), 0))
+            return builder.shuffle_vector(one, ir.Constant(vty, ir.Undefined),
+                                          ir.Constant(ir.VectorType(ir.IntType(32), n), [0] * n))
+
+        def umin(p, q):
+            return builder.select(builder.icmp_unsigned("<", p, q), p, q)
+
+        def reduce_min(v):
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(u16, [vty]),
+                                                f"llvm.vector.reduce.umin.v{n}i16")
+            return builder.call(fn, [v])
+
+        def scalar_at(name, index):
+            data = context.make_array(a[name][0])(context, builder, value=a[name][1]).data
+            return builder.gep(data, [ir.Constant(ir.IntType(64), index)])
+
+        minprev = builder.load(scalar_at("prev", n + 2), align=2)
+        left = builder.load(vec("prev", 0), align=2)
+        mid = builder.load(vec("prev", 1), align=2)
+        right = builder.load(vec("prev", 2), align=2)
+        m = umin(umin(mid, splat(builder.add(minprev, q2))), builder.add(umin(left, right), splat(q1)))
+        v = builder.add(builder.sub(m, splat(minprev)), builder.zext(builder.load(vec("cost", 0), align=1), vty))
+        builder.store(v, vec("cur", 1), align=2)
+        builder.store(reduce_min(v), scalar_at("cur", n + 2), align=2)
+        f = builder.add(builder.load(vec("src", 0), align=2), v)
+        builder.store(f, vec("fin", 0), align=2)
+        d = ir.Constant(vty, list(range(n)))
+        rc = builder.load(vec("rcost", 0), align=2)
+        builder.store(builder.select(builder.icmp_unsigned("<", f, rc), d, builder.load(vec("rdisp", 0), align=2)),
+                      vec("rdisp", 0), align=2)
+        builder.store(umin(rc, f), vec("rcost", 0), align=2)
+        none = ir.Constant(vty, [0xFFFF] * n)
+        fv = builder.select(builder.icmp_unsigned("<=", d, splat(x)), f, none)  # d <= x exists
+        best = reduce_min(fv)
+        hits = builder.bitcast(builder.icmp_unsigned("==", fv, splat(best)), ir.IntType(n))
+        cttz = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(n), [ir.IntType(n), ir.IntType(1)]),
+                                              f"llvm.cttz.i{n}")
+        bd = builder.call(cttz, [hits, ir.Constant(ir.IntType(1), 1)])
+        bd = builder.trunc(bd, u16) if n > 16 else (builder.zext(bd, u16) if n < 16 else bd)
+        lo = builder.select(builder.icmp_unsigned(">", bd, ir.Constant(u16, 0)), builder.sub(bd, ir.Constant(u16, 1)),
+                            ir.Constant(u16, 0))
+        span = builder.sub(builder.add(bd, ir.Constant(u16, 1)), lo)  # d in [lo, bd + 1] is excluded
+        near = builder.icmp_unsigned("<=", builder.sub(d, splat(lo)), splat(span))
+        second = reduce_min(builder.select(near, none, fv))
+        return context.make_tuple(builder, ret, [best, bd, second])
+
+    sig = ret(cost, prev, cur, src, fin, rcost, rdisp, p1, p2, xs, d_hi, d_lo)
+    return sig, codegen
+
+
 # ----------------------------------------------------------------------------- census
 @nb.njit(parallel=True, cache=True)
 def census_kernel(imgs, win_h, win_w, use_mean, out):
@@ -402,37 +475,6 @@ def _right_keys(fin, dm, xs, rkey):
 
 
 @nb.njit(cache=True, inline="always")
-def _path_step_final(cost, prev, cur, src, fin, p1, p2, n_disp, d16, xs16, rcost, rdisp):
-    """Last path step of a pixel x = ``xs16`` with its selection bookkeeping, all in uint16.
-
-    Like :func:`_path_step_sum` (``fin[d] = src[d] + new path cost``); also lowers the
-    right view's running minimum ``rcost[d]`` (and sets ``rdisp[d] = d`` where it drops:
-    ties keep the smaller d, seen first) for the right pixel x - d, and returns the
-    smallest ``fin[d]`` over d <= x (the disparities that exist).
-    """
-    minprev = prev[n_disp + 2]
-    q1 = np.uint16(p1)
-    base = np.uint16(minprev + np.uint16(p2))
-    mn = np.uint16(0x7FFF)
-    best = np.uint16(0xFFFF)
-    for d in range(n_disp):
-        m = min(min(prev[d + 1], base), np.uint16(min(prev[d], prev[d + 2]) + q1))
-        v = np.uint16(np.uint16(m - minprev) + np.uint16(cost[d]))
-        cur[d + 1] = v
-        mn = min(mn, v)
-        f = np.uint16(src[d] + v)
-        fin[d] = f
-        dd = d16[d]
-        rc = rcost[d]
-        rk = rdisp[d]
-        rdisp[d] = dd if f < rc else rk
-        rcost[d] = min(rc, f)
-        best = min(best, np.uint16(0xFFFF) if dd > xs16 else f)
-    cur[n_disp + 2] = mn
-    return best
-
-
-@nb.njit(cache=True, inline="always")
 def _merge_right(rcost, rdisp):
     """Fold the copies ``rcost/rdisp[1:]`` into copy 0: the smaller cost wins, the smaller d on a tie."""
     for k in range(1, rcost.shape[0]):
@@ -447,27 +489,15 @@ def _merge_right(rcost, rdisp):
 
 
 @nb.njit(cache=True, inline="always")
-def _refine_pixel(fin, best, xs16, d16, n_disp, uniqueness, subpixel):
-    """Selection of pixel x = ``xs16`` from its final costs ``fin[D]`` (valid for d <= x) and their minimum.
+def _refine_tail(fin, best, bd16, second, xs, n_disp, uniqueness, subpixel):
+    """Margin test and sub-pixel value of pixel x = ``xs`` from :func:`_vector_step_select`'s results.
 
-    Same result as :func:`_select_pixel` on ``fin[0:min(D, x + 1)]``, with fixed-length,
-    branch-free uint16 loops: the winner is the smallest d of cost ``best``; the
-    second best is the minimum over the valid d outside winner ± 1.
+    Same result as :func:`_select_pixel` on ``fin[0:min(D, x + 1)]``: (d or -1 if
+    rejected, sub-pixel d or NaN, margin or 0), computed branch-free (whether a pixel
+    is kept is data-dependent: a branch mispredicts).
     """
-    one = np.uint16(1)
-    bd = np.uint16(0xFFFF)
-    for d in range(n_disp):
-        bd = min(bd, d16[d] if fin[d] == best else np.uint16(0xFFFF))
-    lo = np.uint16(bd - one) if bd > 0 else np.uint16(0)  # valid d < lo or bd + 1 < d <= x
-    hi = np.uint16(bd + one)
-    second = np.uint16(0xFFFF)
-    for d in range(n_disp):
-        dd = d16[d]
-        ok = (dd < lo) | ((dd > hi) & (dd <= xs16))
-        second = min(second, fin[d] if ok else np.uint16(0xFFFF))
-    b = np.int64(bd)
-    dm = min(n_disp, np.int64(xs16) + 1)
-    # branch-free from here (whether a pixel is kept is data-dependent: a branch mispredicts)
+    b = np.int64(bd16)
+    dm = min(n_disp, xs + 1)
     ratio = np.float64(best) / (np.float64(second) if second != 0 else 1.0)
     margin = 1.0 if (b < 2) & (b + 2 >= dm) else (0.0 if second == 0 else 1.0 - ratio)
     keep = (dm >= 2) & (margin > uniqueness)
@@ -491,7 +521,7 @@ def _tag_disparities(d_hi, d_lo):
 
 
 @nb.njit(cache=True)
-def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
+def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, state):
     """First half-sweep: rows top→middle (``part`` 0) or bottom→middle (1).
 
     Each group of ``_ROWS`` rows gets its costs and both horizontal paths (the rows
@@ -505,7 +535,6 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
     step = 1 if part == 0 else -1
     y_first = 0 if part == 0 else h - 1
     rev = np.empty(w, np.uint64)
-    crow = np.empty((_ROWS, w, n_disp), np.uint8)  # local: LLVM then knows it aliases nothing
     hsum = np.empty((_ROWS, w, n_disp), np.uint16)
     prev = np.empty((_ROWS, n_disp + 3), np.uint16)
     cur = np.empty((_ROWS, n_disp + 3), np.uint16)
@@ -517,7 +546,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
         rows = min(_ROWS, n_rows - i0)
         for r in range(rows):
             y = y_first + step * (i0 + r)
-            _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, crow[r])
+            _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, cost[y])
             _reset_path(prev[r], n_disp)
             _reset_path(cur[r], n_disp)
         for xs in range(w):
@@ -525,7 +554,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
             for r in range(rows):
                 y = np.uint64(y_first + step * (i0 + r))
                 p2 = p2_lut[0] if xs == 0 else _p2_at(img, y, x, y, np.uint64(xs - 1), p2_lut)
-                _vector_step_set(crow[r, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
+                _vector_step_set(cost[y, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
             prev, cur = cur, prev
         for r in range(rows):
             _reset_path(prev[r], n_disp)
@@ -535,7 +564,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
             for r in range(rows):
                 y = np.uint64(y_first + step * (i0 + r))
                 p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
-                _vector_step_add(crow[r, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
+                _vector_step_add(cost[y, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
             prev, cur = cur, prev
         for r in range(rows):
             i = i0 + r
@@ -546,16 +575,15 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
             for xs in range(w):
                 x = np.uint64(xs)
                 p2 = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                _vector_step_sum(crow[r, x], vp[x], vc[x], hsum[r, x], agg[y, x], p1, p2, d_hi, d_lo)
+                _vector_step_sum(cost[y, x], vp[x], vc[x], hsum[r, x], agg[y, x], p1, p2, d_hi, d_lo)
 
 
 @nb.njit(cache=True)
-def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
+def _sgm4_second(part, cl, img, d_hi, d_lo, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
                  lr_max_diff, min_bits, disp, conf):
     """Second half-sweep: the vertical path of ``part`` goes on over the other half.
 
-    Row by row, the costs are computed again (cheaper than storing them) and each
-    pixel's final costs (the three stored paths plus this one) are selected at once
+    Row by row, each pixel's final costs (the three stored paths plus this one) are selected at once
     (``select``), or are written back into ``agg``.
     """
     n_disp = _tag_disparities(d_hi, d_lo)  # a compile-time constant: see sgm4_kernel
@@ -565,8 +593,6 @@ def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, 
     n_rows = h - half if part == 0 else half
     step = 1 if part == 0 else -1
     y_first = 0 if part == 0 else h - 1
-    rev = np.empty(w, np.uint64)
-    crow = np.empty((w, n_disp), np.uint8)
     fin = np.empty(n_disp, np.uint16)
     # right view's running minimum cost and its d, stored reversed (index W - 1 - x_right) so that each
     # left pixel lowers a contiguous run; the last D entries catch the d > x that do not exist. Pixel x
@@ -575,14 +601,13 @@ def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, 
     rcost = np.empty((_RIGHT_COPIES, w + n_disp), np.uint16)
     rdisp = np.empty((_RIGHT_COPIES, w + n_disp), np.uint16)
     best_d = np.empty(w, np.int64)
-    d16 = np.arange(n_disp).astype(np.uint16)  # d as a loaded vector, not a 64-bit induction variable
     vs = state[part]
     for k in range(n_rows):
         i = i_start + k
         y = y_first + step * i
         yu = np.uint64(y)
         yp = np.uint64(y - step)
-        _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, crow)
+        crow = cost[y]
         vp = vs[i % 2]
         vc = vs[1 - i % 2]
         if select:
@@ -592,13 +617,13 @@ def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, 
             crow_conf = conf[y]
             for xs in range(w):
                 x = np.uint64(xs)
-                xs16 = np.uint16(xs)
                 p2 = _p2_at(img, yu, x, yp, x, p2_lut)
                 base = w - 1 - xs
                 copy = xs % _RIGHT_COPIES
-                best = _path_step_final(crow[x], vp[x], vc[x], agg[yu, x], fin, p1, p2, n_disp, d16, xs16,
-                                        rcost[copy, base:base + n_disp], rdisp[copy, base:base + n_disp])
-                bd, value, margin = _refine_pixel(fin, best, xs16, d16, n_disp, uniqueness, subpixel)
+                best, bd16, second = _vector_step_select(crow[x], vp[x], vc[x], agg[yu, x], fin,
+                                                         rcost[copy, base:base + n_disp],
+                                                         rdisp[copy, base:base + n_disp], p1, p2, min(xs, n_disp), d_hi, d_lo)
+                bd, value, margin = _refine_tail(fin, best, bd16, second, xs, n_disp, uniqueness, subpixel)
                 best_d[xs] = bd
                 drow[xs] = value
                 crow_conf[xs] = margin
@@ -620,19 +645,19 @@ def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, 
 
 
 @nb.njit(parallel=True, cache=True)
-def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
+def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
                 lr_max_diff, min_bits, disp, conf):
     """Costs, the 4-path SGM and (``select``) the selection, in two parallel regions of two parts.
 
     Part 0 sweeps down from the top row, part 1 up from the bottom row. First each
-    computes, for its half of the rows, the costs, both horizontal paths and its
-    vertical path, and stores their sum in ``agg`` (uint16 ``[H, W, D]``). Then each
+    computes, for its half of the rows, the costs (into ``cost``, uint8 ``[H, W, D]``),
+    both horizontal paths and its vertical path, and stores their sum in ``agg``
+    (uint16 ``[H, W, D]``). Then each
     carries its vertical path on through the other half, where the sum of the first
     part is waiting, and so holds the final costs of every row there: they are
     selected at once (``disp``/``conf`` ``[H, W]`` float32; uniqueness, sub-pixel,
     left-right check with ``lr_max_diff`` (-1: off), texture check with ``min_bits``
-    (0: off)) or, without ``select``, written back into ``agg``. Costs are computed
-    from the census codes where needed, never stored. ``state`` is uint16
+    (0: off)) or, without ``select``, written back into ``agg``. ``state`` is uint16
     ``[2, 2, W, D + 3]``: previous/current vertical path costs of each part. The two
     parts have equal work, so two threads split it evenly.
 
@@ -644,9 +669,9 @@ def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select,
     with a new D compiles (seconds; cached on disk afterwards).
     """
     for part in nb.prange(2):
-        _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state)
+        _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, state)
     for part in nb.prange(2):
-        _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
+        _sgm4_second(part, cl, img, d_hi, d_lo, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
                      lr_max_diff, min_bits, disp, conf)
 
 
