@@ -40,62 +40,124 @@ def _tag_count(d_hi, d_lo) -> int:
     return (len(d_hi) - 1) * 16 + len(d_lo) - 1
 
 
-def _vector_at(context, builder, aryty, ary, offset, n):
-    """Pointer to ``n`` elements of a 1-D array from ``offset`` on, typed as one LLVM vector."""
-    data = context.make_array(aryty)(context, builder, value=ary).data
-    ptr = builder.gep(data, [ir.Constant(ir.IntType(64), offset)])
-    return builder.bitcast(ptr, ir.VectorType(data.type.pointee, n).as_pointer())
+_LANES = 16  # uint16 lanes per vector chunk of the IR steps (one AVX2 register)
+
+
+class _Lanes:
+    """LLVM IR over the D uint16 lanes of a pixel, in chunks of ``_LANES`` (the last one shorter).
+
+    Power-of-two chunks keep the code one register per chunk for any D (a 96- or
+    192-lane LLVM vector legalises badly). Values are lists of chunk vectors.
+    """
+
+    def __init__(self, context, builder, sig, args, names, n):
+        self.c, self.b = context, builder
+        self.arrays = dict(zip(names, zip(sig.args, args)))
+        self.chunks = [(o, min(_LANES, n - o)) for o in range(0, n, _LANES)]
+        self.u16 = ir.IntType(16)
+
+    def _ptr(self, name, offset, count=None):
+        aryty, ary = self.arrays[name]
+        data = self.c.make_array(aryty)(self.c, self.b, value=ary).data
+        ptr = self.b.gep(data, [ir.Constant(ir.IntType(64), offset)])
+        return ptr if count is None else self.b.bitcast(ptr, ir.VectorType(data.type.pointee, count).as_pointer())
+
+    def load(self, name, offset=0):
+        """Elements ``offset … offset + D - 1`` of a 1-D array (uint8 widened to uint16)."""
+        out = []
+        for o, k in self.chunks:
+            v = self.b.load(self._ptr(name, offset + o, k), align=1)
+            out.append(v if v.type.element == self.u16 else self.b.zext(v, ir.VectorType(self.u16, k)))
+        return out
+
+    def store(self, vecs, name, offset=0):
+        for (o, k), v in zip(self.chunks, vecs):
+            self.b.store(v, self._ptr(name, offset + o, k), align=1)
+
+    def load_scalar(self, name, index):
+        return self.b.load(self._ptr(name, index), align=2)
+
+    def store_scalar(self, value, name, index):
+        self.b.store(value, self._ptr(name, index), align=2)
+
+    def splat(self, x):
+        return [self.b.shuffle_vector(
+            self.b.insert_element(ir.Constant(ir.VectorType(self.u16, k), ir.Undefined), x,
+                                  ir.Constant(ir.IntType(32), 0)),
+            ir.Constant(ir.VectorType(self.u16, k), ir.Undefined),
+            ir.Constant(ir.VectorType(ir.IntType(32), k), [0] * k)) for _, k in self.chunks]
+
+    def const(self, values):
+        return [ir.Constant(ir.VectorType(self.u16, k), [int(v) for v in values[o:o + k]]) for o, k in self.chunks]
+
+    def map(self, fn, *vals):
+        return [fn(*v) for v in zip(*vals)]
+
+    def add(self, x, y):
+        return self.map(self.b.add, x, y)
+
+    def sub(self, x, y):
+        return self.map(self.b.sub, x, y)
+
+    def cmp(self, op, x, y):
+        return self.map(lambda p, q: self.b.icmp_unsigned(op, p, q), x, y)
+
+    def where(self, mask, x, y):
+        return self.map(self.b.select, mask, x, y)
+
+    def umin(self, x, y):
+        return self.where(self.cmp("<", x, y), x, y)
+
+    def min_all(self, vecs):
+        """Smallest lane: full chunks folded lane-wise, then one horizontal reduction per chunk length."""
+        acc = {}
+        for (_, k), v in zip(self.chunks, vecs):
+            acc[k] = v if k not in acc else self.b.select(self.b.icmp_unsigned("<", acc[k], v), acc[k], v)
+        out = None
+        for k, v in acc.items():
+            fn = cgutils.get_or_insert_function(self.b.module, ir.FunctionType(self.u16, [v.type]),
+                                                f"llvm.vector.reduce.umin.v{k}i16")
+            m = self.b.call(fn, [v])
+            out = m if out is None else self.b.select(self.b.icmp_unsigned("<", out, m), out, m)
+        return out
+
+
+def _path_ir(lanes, q1, q2):
+    """New path costs ``v[D]`` from ``prev``/``cost`` (see :func:`_make_path_step`); stores ``cur``, returns v."""
+    n = sum(k for _, k in lanes.chunks)
+    minprev = lanes.load_scalar("prev", n + 2)
+    m = lanes.umin(lanes.umin(lanes.load("prev", 1), lanes.splat(lanes.b.add(minprev, q2))),
+                   lanes.add(lanes.umin(lanes.load("prev", 0), lanes.load("prev", 2)), lanes.splat(q1)))
+    v = lanes.add(lanes.sub(m, lanes.splat(minprev)), lanes.load("cost"))
+    lanes.store(v, "cur", 1)
+    return v
 
 
 def _make_vector_step(mode: str):
-    """SGM path step on whole D-vectors of LLVM IR (D a compile-time constant from the tag).
+    """SGM path step in LLVM IR over whole pixels (D a compile-time constant from the tag).
 
     The same integers as :func:`_make_path_step` (``mode`` "set"/"add": ``acc`` = / +=
-    the new path costs) or :func:`_path_step_sum` ("sum": ``dst = src`` + new path
-    costs). Written as vector loads, operations and stores, because the loop form makes
-    LLVM test at run time, before every step, whether the buffers overlap (they never
-    do): that test cost about as much as the step itself.
+    the new path costs; "sum": ``dst = src`` + new path costs, ``dst`` may be ``src``);
+    returns min_d of the new path costs (also stored at ``cur[D + 2]``). Written as
+    vector loads, operations and stores because in the loop form LLVM tests before
+    every step whether the buffers overlap (they never do), about as many instructions
+    as the step itself. No bounds checks: ``prev`` and ``cur`` hold D + 3 entries, the
+    other arrays D.
     """
+    names = ("cost", "prev", "cur", "acc", "dst") if mode == "sum" else ("cost", "prev", "cur", "acc")
 
     def codegen(context, builder, sig, args):
         n = _tag_count(sig.args[-2], sig.args[-1])
-        u16 = ir.IntType(16)
-        vty = ir.VectorType(u16, n)
-        a = dict(zip(("cost", "prev", "cur", "acc", "dst") if mode == "sum" else ("cost", "prev", "cur", "acc"),
-                     zip(sig.args, args)))
-        p1 = context.cast(builder, args[-4], sig.args[-4], types.uint16)
-        p2 = context.cast(builder, args[-3], sig.args[-3], types.uint16)
-
-        def vec(name, offset, count=n):
-            return _vector_at(context, builder, *a[name], offset, count)
-
-        def splat(x):
-            one = builder.insert_element(ir.Constant(vty, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
-            return builder.shuffle_vector(one, ir.Constant(vty, ir.Undefined),
-                                          ir.Constant(ir.VectorType(ir.IntType(32), n), [0] * n))
-
-        def umin(x, y):
-            return builder.select(builder.icmp_unsigned("<", x, y), x, y)
-
-        prev_data = context.make_array(a["prev"][0])(context, builder, value=a["prev"][1]).data
-        minprev = builder.load(builder.gep(prev_data, [ir.Constant(ir.IntType(64), n + 2)]), align=2)
-        left = builder.load(vec("prev", 0), align=2)
-        mid = builder.load(vec("prev", 1), align=2)
-        right = builder.load(vec("prev", 2), align=2)
-        m = umin(umin(mid, splat(builder.add(minprev, p2))), builder.add(umin(left, right), splat(p1)))
-        cost = builder.zext(builder.load(vec("cost", 0), align=1), vty)
-        v = builder.add(builder.sub(m, splat(minprev)), cost)
-        builder.store(v, vec("cur", 1), align=2)
+        lanes = _Lanes(context, builder, sig, args, names, n)
+        q1 = context.cast(builder, args[-4], sig.args[-4], types.uint16)
+        q2 = context.cast(builder, args[-3], sig.args[-3], types.uint16)
+        v = _path_ir(lanes, q1, q2)
         if mode == "set":
-            builder.store(v, vec("acc", 0), align=2)
+            lanes.store(v, "acc")
         else:
-            total = builder.add(builder.load(vec("acc", 0), align=2), v)
-            builder.store(total, vec("dst" if mode == "sum" else "acc", 0), align=2)
-        reduce_fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(u16, [vty]),
-                                                   f"llvm.vector.reduce.umin.v{n}i16")
-        mn = builder.call(reduce_fn, [v])
-        cur_data = context.make_array(a["cur"][0])(context, builder, value=a["cur"][1]).data
-        builder.store(mn, builder.gep(cur_data, [ir.Constant(ir.IntType(64), n + 2)]), align=2)
+            lanes.store(lanes.add(lanes.load("acc"), v), "dst" if mode == "sum" else "acc")
+        mn = lanes.min_all(v)
+        lanes.store_scalar(mn, "cur", n + 2)
         return mn
 
     if mode == "sum":
@@ -120,66 +182,34 @@ def _vector_step_select(typingctx, cost, prev, cur, src, fin, rcost, rdisp, p1, 
     Like the "sum" vector step into ``fin`` (``fin[d] = src[d]`` + new path cost);
     lowers the right view's running minimum ``rcost[d]`` (setting ``rdisp[d] = d``
     where it drops, so ties keep the d seen first) for the right pixel x - d; and
-    returns, over the disparities d <= x that exist (``xs`` is x capped at D), (best cost, the smallest d of that
-    cost, the best cost outside that d ± 1; 0xFFFF when there is none), all uint16.
+    returns, over the disparities d <= x that exist (``xs`` is x capped at D), (best
+    cost, the smallest d of that cost, the best cost outside that d ± 1; 0xFFFF when
+    there is none), all uint16.
     """
     ret = types.UniTuple(types.uint16, 3)
 
     def codegen(context, builder, sig, args):
         n = _tag_count(sig.args[-2], sig.args[-1])
-        u16 = ir.IntType(16)
-        vty = ir.VectorType(u16, n)
-        a = dict(zip(("cost", "prev", "cur", "src", "fin", "rcost", "rdisp"), zip(sig.args, args)))
+        lanes = _Lanes(context, builder, sig, args, ("cost", "prev", "cur", "src", "fin", "rcost", "rdisp"), n)
         q1, q2, x = (context.cast(builder, args[k], sig.args[k], types.uint16) for k in (7, 8, 9))
-
-        def vec(name, offset):
-            return _vector_at(context, builder, *a[name], offset, n)
-
-        def splat(value):
-            one = builder.insert_element(ir.Constant(vty, ir.Undefined), value, ir.Constant(ir.IntType(32), 0))
-            return builder.shuffle_vector(one, ir.Constant(vty, ir.Undefined),
-                                          ir.Constant(ir.VectorType(ir.IntType(32), n), [0] * n))
-
-        def umin(p, q):
-            return builder.select(builder.icmp_unsigned("<", p, q), p, q)
-
-        def reduce_min(v):
-            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(u16, [vty]),
-                                                f"llvm.vector.reduce.umin.v{n}i16")
-            return builder.call(fn, [v])
-
-        def scalar_at(name, index):
-            data = context.make_array(a[name][0])(context, builder, value=a[name][1]).data
-            return builder.gep(data, [ir.Constant(ir.IntType(64), index)])
-
-        minprev = builder.load(scalar_at("prev", n + 2), align=2)
-        left = builder.load(vec("prev", 0), align=2)
-        mid = builder.load(vec("prev", 1), align=2)
-        right = builder.load(vec("prev", 2), align=2)
-        m = umin(umin(mid, splat(builder.add(minprev, q2))), builder.add(umin(left, right), splat(q1)))
-        v = builder.add(builder.sub(m, splat(minprev)), builder.zext(builder.load(vec("cost", 0), align=1), vty))
-        builder.store(v, vec("cur", 1), align=2)
-        builder.store(reduce_min(v), scalar_at("cur", n + 2), align=2)
-        f = builder.add(builder.load(vec("src", 0), align=2), v)
-        builder.store(f, vec("fin", 0), align=2)
-        d = ir.Constant(vty, list(range(n)))
-        rc = builder.load(vec("rcost", 0), align=2)
-        builder.store(builder.select(builder.icmp_unsigned("<", f, rc), d, builder.load(vec("rdisp", 0), align=2)),
-                      vec("rdisp", 0), align=2)
-        builder.store(umin(rc, f), vec("rcost", 0), align=2)
-        none = ir.Constant(vty, [0xFFFF] * n)
-        fv = builder.select(builder.icmp_unsigned("<=", d, splat(x)), f, none)  # d <= x exists
-        best = reduce_min(fv)
-        hits = builder.bitcast(builder.icmp_unsigned("==", fv, splat(best)), ir.IntType(n))
-        cttz = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(n), [ir.IntType(n), ir.IntType(1)]),
-                                              f"llvm.cttz.i{n}")
-        bd = builder.call(cttz, [hits, ir.Constant(ir.IntType(1), 1)])
-        bd = builder.trunc(bd, u16) if n > 16 else (builder.zext(bd, u16) if n < 16 else bd)
-        lo = builder.select(builder.icmp_unsigned(">", bd, ir.Constant(u16, 0)), builder.sub(bd, ir.Constant(u16, 1)),
-                            ir.Constant(u16, 0))
-        span = builder.sub(builder.add(bd, ir.Constant(u16, 1)), lo)  # d in [lo, bd + 1] is excluded
-        near = builder.icmp_unsigned("<=", builder.sub(d, splat(lo)), splat(span))
-        second = reduce_min(builder.select(near, none, fv))
+        v = _path_ir(lanes, q1, q2)
+        lanes.store_scalar(lanes.min_all(v), "cur", n + 2)
+        f = lanes.add(lanes.load("src"), v)
+        lanes.store(f, "fin")
+        d = lanes.const(range(n))
+        rc = lanes.load("rcost")
+        lanes.store(lanes.where(lanes.cmp("<", f, rc), d, lanes.load("rdisp")), "rdisp")
+        lanes.store(lanes.umin(rc, f), "rcost")
+        none = lanes.splat(ir.Constant(lanes.u16, 0xFFFF))
+        fv = lanes.where(lanes.cmp("<=", d, lanes.splat(x)), f, none)  # d <= x exists
+        best = lanes.min_all(fv)
+        bd = lanes.min_all(lanes.where(lanes.cmp("==", fv, lanes.splat(best)), d, none))
+        one = ir.Constant(lanes.u16, 1)
+        lo = builder.select(builder.icmp_unsigned(">", bd, ir.Constant(lanes.u16, 0)), builder.sub(bd, one),
+                            ir.Constant(lanes.u16, 0))
+        span = builder.sub(builder.add(bd, one), lo)  # d in [lo, bd + 1] is left out
+        near = lanes.cmp("<=", lanes.sub(d, lanes.splat(lo)), lanes.splat(span))
+        second = lanes.min_all(lanes.where(near, none, fv))
         return context.make_tuple(builder, ret, [best, bd, second])
 
     sig = ret(cost, prev, cur, src, fin, rcost, rdisp, p1, p2, xs, d_hi, d_lo)
@@ -382,22 +412,6 @@ def horizontal_pass_kernel(cl, cr, img, n_disp, n_bits, p1, p2_lut, cost, agg):
                 p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
                 _path_step_add(cost[y, x], prev[r], cur[r], agg[y, x], p1, p2, n_disp)
             prev, cur = cur, prev
-
-
-@nb.njit(cache=True, inline="always")
-def _path_step_sum(cost, prev, cur, src, dst, p1, p2, n_disp):
-    """Like the path step, but ``dst[d] = src[d] + new path cost`` (``dst`` may be ``src``)."""
-    minprev = prev[n_disp + 2]
-    q1 = np.uint16(p1)
-    base = np.uint16(minprev + np.uint16(p2))
-    mn = np.uint16(0x7FFF)
-    for d in range(n_disp):
-        m = min(min(prev[d + 1], base), np.uint16(min(prev[d], prev[d + 2]) + q1))
-        v = np.uint16(np.uint16(m - minprev) + np.uint16(cost[d]))
-        cur[d + 1] = v
-        dst[d] = np.uint16(src[d] + v)
-        mn = min(mn, v)
-    cur[n_disp + 2] = mn
 
 
 @nb.njit(cache=True, inline="always")
