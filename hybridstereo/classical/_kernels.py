@@ -122,22 +122,22 @@ class _Lanes:
         return out
 
 
-def _path_ir(lanes, q1, q2):
-    """New path costs ``v[D]`` from ``prev``/``cost`` (see :func:`_make_path_step`); stores ``cur``, returns v."""
+def _path_ir(lanes, q1, q2, prev="prev", cur="cur", cost=None):
+    """New path costs ``v[D]`` from ``prev`` and the costs (see :func:`_make_path_step`); stores ``cur``, returns v."""
     n = sum(k for _, k in lanes.chunks)
-    minprev = lanes.load_scalar("prev", n + 2)
-    m = lanes.umin(lanes.umin(lanes.load("prev", 1), lanes.splat(lanes.b.add(minprev, q2))),
-                   lanes.add(lanes.umin(lanes.load("prev", 0), lanes.load("prev", 2)), lanes.splat(q1)))
-    v = lanes.add(lanes.sub(m, lanes.splat(minprev)), lanes.load("cost"))
-    lanes.store(v, "cur", 1)
+    minprev = lanes.load_scalar(prev, n + 2)
+    m = lanes.umin(lanes.umin(lanes.load(prev, 1), lanes.splat(lanes.b.add(minprev, q2))),
+                   lanes.add(lanes.umin(lanes.load(prev, 0), lanes.load(prev, 2)), lanes.splat(q1)))
+    v = lanes.add(lanes.sub(m, lanes.splat(minprev)), lanes.load("cost") if cost is None else cost)
+    lanes.store(v, cur, 1)
     return v
 
 
 def _make_vector_step(mode: str):
     """SGM path step in LLVM IR over whole pixels (D a compile-time constant from the tag).
 
-    The same integers as :func:`_make_path_step` (``mode`` "set"/"add": ``acc`` = / +=
-    the new path costs; "sum": ``dst = src`` + new path costs, ``dst`` may be ``src``);
+    The same integers as :func:`_make_path_step` (``mode`` "set": ``acc`` = the new path
+    costs; "sum": ``dst = src`` + new path costs, ``dst`` may be ``src``);
     returns min_d of the new path costs (also stored at ``cur[D + 2]``). Written as
     vector loads, operations and stores because in the loop form LLVM tests before
     every step whether the buffers overlap (they never do), about as many instructions
@@ -155,7 +155,7 @@ def _make_vector_step(mode: str):
         if mode == "set":
             lanes.store(v, "acc")
         else:
-            lanes.store(lanes.add(lanes.load("acc"), v), "dst" if mode == "sum" else "acc")
+            lanes.store(lanes.add(lanes.load("acc"), v), "dst")
         mn = lanes.min_all(v)
         lanes.store_scalar(mn, "cur", n + 2)
         return mn
@@ -171,8 +171,31 @@ def _make_vector_step(mode: str):
 
 
 _vector_step_set = _make_vector_step("set")
-_vector_step_add = _make_vector_step("add")
 _vector_step_sum = _make_vector_step("sum")  # (cost, prev, cur, src, dst, p1, p2, d_hi, d_lo)
+
+
+@intrinsic
+def _vector_step_hv(typingctx, cost, prev_h, cur_h, hsum, prev_v, cur_v, agg, p1, p2_h, p2_v, d_hi, d_lo):
+    """A right→left step and the vertical step of the same pixel, in LLVM IR.
+
+    ``agg[d] = hsum[d]`` (the left→right path) + both new path costs, with the costs
+    loaded once and the sum of the two horizontal paths never stored. Returns nothing.
+    """
+
+    def codegen(context, builder, sig, args):
+        n = _tag_count(sig.args[-2], sig.args[-1])
+        lanes = _Lanes(context, builder, sig, args, ("cost", "prev_h", "cur_h", "hsum", "prev_v", "cur_v", "agg"), n)
+        q1, q2h, q2v = (context.cast(builder, args[k], sig.args[k], types.uint16) for k in (7, 8, 9))
+        cost = lanes.load("cost")
+        v_h = _path_ir(lanes, q1, q2h, "prev_h", "cur_h", cost)
+        lanes.store_scalar(lanes.min_all(v_h), "cur_h", n + 2)
+        v_v = _path_ir(lanes, q1, q2v, "prev_v", "cur_v", cost)
+        lanes.store_scalar(lanes.min_all(v_v), "cur_v", n + 2)
+        lanes.store(lanes.add(lanes.add(lanes.load("hsum"), v_h), v_v), "agg")
+        return context.get_dummy_value()
+
+    sig = types.none(cost, prev_h, cur_h, hsum, prev_v, cur_v, agg, p1, p2_h, p2_v, d_hi, d_lo)
+    return sig, codegen
 
 
 @intrinsic
@@ -572,24 +595,18 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, st
             prev, cur = cur, prev
         for r in range(rows):
             _reset_path(prev[r], n_disp)
-        for j in range(w):
+        for j in range(w):  # right→left, and the vertical path of each row (row r reads what r - 1 wrote)
             xs = w - 1 - j
             x = np.uint64(xs)
             for r in range(rows):
-                y = np.uint64(y_first + step * (i0 + r))
+                i = i0 + r
+                y = np.uint64(y_first + step * i)
+                yp = np.uint64(y_first + step * (i - 1))
                 p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
-                _vector_step_add(cost[y, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
+                p2_v = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
+                _vector_step_hv(cost[y, x], prev[r], cur[r], hsum[r, x], vs[i % 2, x], vs[1 - i % 2, x], agg[y, x], p1,
+                                p2, p2_v, d_hi, d_lo)
             prev, cur = cur, prev
-        for r in range(rows):
-            i = i0 + r
-            y = np.uint64(y_first + step * i)
-            yp = np.uint64(y_first + step * (i - 1))
-            vp = vs[i % 2]
-            vc = vs[1 - i % 2]
-            for xs in range(w):
-                x = np.uint64(xs)
-                p2 = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                _vector_step_sum(cost[y, x], vp[x], vc[x], hsum[r, x], agg[y, x], p1, p2, d_hi, d_lo)
 
 
 @nb.njit(cache=True)
