@@ -214,7 +214,8 @@ class CensusMatcher:
     def _sgm4(self, left, select: bool, disp, conf) -> None:
         s = self.settings
         K.sgm4_kernel(self._codes_l, self._codes_r, left, *self._d_tag, s.n_bits, s.P1, self._p2, self._cost,
-                      self._agg, self._paths, select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, disp, conf)
+                      self._agg, self._paths, select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits,
+                      disp, conf)
 
     def _sgm8(self, left) -> None:
         s = self.settings

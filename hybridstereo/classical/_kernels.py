@@ -21,7 +21,6 @@ from numba.extending import intrinsic
 
 _SENTINEL = np.uint16(0x7FFF)  # path cost outside [0, D); + P1 (<= 1000) fits uint16
 _ROWS = 4  # rows swept together by the horizontal pass (hides the path recurrence latency)
-_RIGHT_COPIES = 4  # copies of the right view's running minimum in the selection (see _sgm4_second)
 
 
 @intrinsic
@@ -512,20 +511,6 @@ def _right_keys(fin, dm, xs, rkey):
 
 
 @nb.njit(cache=True, inline="always")
-def _merge_right(rcost, rdisp):
-    """Fold the copies ``rcost/rdisp[1:]`` into copy 0: the smaller cost wins, the smaller d on a tie."""
-    for k in range(1, rcost.shape[0]):
-        for i in range(rcost.shape[1]):
-            c0 = rcost[0, i]
-            d0 = rdisp[0, i]
-            c = rcost[k, i]
-            dk = rdisp[k, i]
-            take = (c < c0) | ((c == c0) & (dk < d0))
-            rcost[0, i] = c if take else c0
-            rdisp[0, i] = dk if take else d0
-
-
-@nb.njit(cache=True, inline="always")
 def _refine_tail(fin, best, bd16, second, xs, n_disp, uniqueness, subpixel):
     """Margin test and sub-pixel value of pixel x = ``xs`` from :func:`_vector_step_select`'s results.
 
@@ -626,11 +611,9 @@ def _sgm4_second(part, cl, img, d_hi, d_lo, p1, p2_lut, cost, agg, state, select
     y_first = 0 if part == 0 else h - 1
     fin = np.empty(n_disp, np.uint16)
     # right view's running minimum cost and its d, stored reversed (index W - 1 - x_right) so that each
-    # left pixel lowers a contiguous run; the last D entries catch the d > x that do not exist. Pixel x
-    # updates copy x % _RIGHT_COPIES: the run of pixel x + 1 then starts one element before the run just
-    # stored in another copy, not in the same one (an overlapping, misaligned reload stalls store forwarding)
-    rcost = np.empty((_RIGHT_COPIES, w + n_disp), np.uint16)
-    rdisp = np.empty((_RIGHT_COPIES, w + n_disp), np.uint16)
+    # left pixel lowers a contiguous run; the last D entries catch the d > x that do not exist
+    rcost = np.empty(w + n_disp, np.uint16)
+    rdisp = np.empty(w + n_disp, np.uint16)
     best_d = np.empty(w, np.int64)
     vs = state[part]
     for k in range(n_rows):
@@ -642,28 +625,25 @@ def _sgm4_second(part, cl, img, d_hi, d_lo, p1, p2_lut, cost, agg, state, select
         vp = vs[i % 2]
         vc = vs[1 - i % 2]
         if select:
-            rcost[:, :] = np.uint16(0xFFFF)
-            rdisp[:, :] = 0
+            rcost[:] = np.uint16(0xFFFF)
             drow = disp[y]
             crow_conf = conf[y]
             for xs in range(w):
                 x = np.uint64(xs)
                 p2 = _p2_at(img, yu, x, yp, x, p2_lut)
                 base = w - 1 - xs
-                copy = xs % _RIGHT_COPIES
                 best, bd16, second = _vector_step_select(crow[x], vp[x], vc[x], agg[yu, x], fin,
-                                                         rcost[copy, base:base + n_disp],
-                                                         rdisp[copy, base:base + n_disp], p1, p2, min(xs, n_disp), d_hi, d_lo)
+                                                         rcost[base:base + n_disp], rdisp[base:base + n_disp],
+                                                         p1, p2, min(xs, n_disp), d_hi, d_lo)
                 bd, value, margin = _refine_tail(fin, best, bd16, second, xs, n_disp, uniqueness, subpixel)
                 best_d[xs] = bd
                 drow[xs] = value
                 crow_conf[xs] = margin
-            _merge_right(rcost, rdisp)
             codes = cl[y]
             for xs in range(w):  # left-right check (the right view's minima are final now), texture check
                 bd = best_d[xs]
                 flat = _popcount64(codes[xs]) < np.uint64(min_bits)
-                right_d = np.int64(rdisp[0, w - 1 - (xs - max(bd, 0))])
+                right_d = np.int64(rdisp[w - 1 - (xs - max(bd, 0))])
                 lr_bad = (bd >= 0) & (lr_max_diff >= 0) & (abs(right_d - bd) > lr_max_diff)
                 bad = flat | lr_bad  # branch-free: which pixels fail is data-dependent
                 drow[xs] = np.float32(np.nan) if bad else drow[xs]
