@@ -39,7 +39,13 @@ class FeatureExtractor(nn.Module):
         self.layer4 = stage(128, 128, 3, dilation=2)
 
     def forward(self, x):
-        x = self.layer1(self.stem(x))
+        # the stem always runs in float32, also under bf16 autocast: the event image is a constant
+        # background with sparse events, and a bf16 stem loses the events' small differences
+        # (measured with the shipped weights: 29 % mean relative feature error with a bf16 stem, 5 %
+        # with a float32 one, for 3 % of the network's time)
+        with torch.autocast(x.device.type, enabled=False):
+            x = self.stem(x.float())
+        x = self.layer1(x)
         l2 = self.layer2(x)
         l3 = self.layer3(l2)
         l4 = self.layer4(l3)
