@@ -97,8 +97,10 @@ def soft_argmin(cost: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """
     e = (cost - cost.amax(dim=1, keepdim=True).float()).exp_()  # float32 from the first pass
     total = e.sum(dim=1)
-    d = torch.arange(cost.shape[1], dtype=e.dtype, device=e.device)
-    return torch.einsum("bdhw,d->bhw", e, d) / total, total.reciprocal()
+    b, n, h, w = e.shape
+    d = torch.arange(n, dtype=e.dtype, device=e.device).reshape(1, 1, n)
+    weighted = torch.matmul(d, e.reshape(b, n, h * w)).reshape(b, h, w)  # Σ_d d·e_d, no copy of e
+    return weighted / total, total.reciprocal()
 
 
 class Heads(nn.Module):

@@ -36,6 +36,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ._features import FEATURE_CHANNELS
+from ._inference import conv2d_activation
 
 COST_VOLUMES = ("dynamic", "attention", "concat", "correlation")
 # Conv3d stack over the interleaved 64 channels: (out channels, depth kernel = depth stride)
@@ -144,13 +145,15 @@ class CostVolume(nn.Module):
                 scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
                 weight = weight * scale[:, None, None, None]
                 bias = (bias - bn.running_mean) * scale + bn.bias
-            x = F.conv2d(x, weight.repeat(depth, 1, 1, 1), bias.repeat(depth), padding=1, groups=depth)
-            if not fold:
-                x = _batch_norm(x.reshape(n * depth, out_ch, h, w), bn).reshape(n, depth * out_ch, h, w)
-            if _functional():
-                x = F.relu(x) * mask.to(x.dtype)
+            weight, bias = weight.repeat(depth, 1, 1, 1), bias.repeat(depth)
+            if fold and not _functional():  # inference: convolution and ReLU as one call
+                x = conv2d_activation(x, weight, bias, padding=(1, 1), groups=depth, post_op="relu")
+                x = x.mul_(mask.to(x.dtype))
             else:
-                x = x.relu_().mul_(mask.to(x.dtype))
+                x = F.conv2d(x, weight, bias, padding=1, groups=depth)
+                if not fold:
+                    x = _batch_norm(x.reshape(n * depth, out_ch, h, w), bn).reshape(n, depth * out_ch, h, w)
+                x = F.relu(x) * mask.to(x.dtype) if _functional() else x.relu_().mul_(mask.to(x.dtype))
             in_ch = out_ch
         return self.volume11(x)
 

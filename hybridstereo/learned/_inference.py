@@ -8,6 +8,7 @@ networks they load themselves), never to one you will train or save.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from ._errors import ModelSettingsError
@@ -51,6 +52,27 @@ def _pointwise_available() -> bool:
     return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
 
 
+_ACTIVATIONS = {"relu": lambda x, scalars: F.relu(x), "hardtanh": lambda x, scalars: F.hardtanh(x, *scalars)}
+
+
+def conv2d_activation(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, *, stride=(1, 1),
+                      padding=(0, 0), dilation=(1, 1), groups: int = 1, post_op: str = "relu",
+                      scalars=()) -> torch.Tensor:
+    """``activation(conv2d(x, weight, bias))``; one oneDNN call when inferring on CPU.
+
+    ``post_op``: ``"relu"`` or ``"hardtanh"`` (``scalars``: its min and max, e.g. ``(0, 6)`` for ReLU6).
+    Under CPU autocast the operands are cast to the autocast dtype, as autocast does for conv2d.
+    Falls back to the two PyTorch ops while autograd records, under a tracer, on other devices or
+    without oneDNN.
+    """
+    if x.device.type != "cpu" or torch.is_grad_enabled() or torch.jit.is_tracing() or not _pointwise_available():
+        return _ACTIVATIONS[post_op](F.conv2d(x, weight, bias, stride, padding, dilation, groups), scalars)
+    dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else x.dtype
+    return torch.ops.mkldnn._convolution_pointwise(
+        x.to(dtype), weight.to(dtype), None if bias is None else bias.to(dtype), list(padding), list(stride),
+        list(dilation), groups, post_op, list(scalars), "")
+
+
 class FusedConvActivation(torch.nn.Module):
     """A Conv2d and the ReLU/ReLU6 after it as one oneDNN call on CPU (one pass over the output).
 
@@ -65,13 +87,9 @@ class FusedConvActivation(torch.nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         conv = self.conv
-        if x.device.type != "cpu" or torch.is_grad_enabled() or not _pointwise_available():
-            return self.activation(conv(x))
-        dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else x.dtype
-        bias = None if conv.bias is None else conv.bias.to(dtype)
-        return torch.ops.mkldnn._convolution_pointwise(
-            x.to(dtype), conv.weight.to(dtype), bias, list(conv.padding), list(conv.stride), list(conv.dilation),
-            conv.groups, self.post_op, self.scalars, "")
+        return conv2d_activation(x, conv.weight, conv.bias, stride=conv.stride, padding=conv.padding,
+                                 dilation=conv.dilation, groups=conv.groups, post_op=self.post_op,
+                                 scalars=self.scalars)
 
 
 def fuse_activations(model: torch.nn.Module) -> torch.nn.Module:
