@@ -104,7 +104,7 @@ def _learned(model: str, *, weights=None, precision: str = "fp32", device: str =
 
     def run(left, right, t_us, window_us, meta):
         hints = confidence = None
-        if guided:  # census_pattern first; its answers (and confidence) guide the network's cost volume
+        if guided:  # census_pattern first; its answers (and confidence) guide the network (GuidanceSettings.where)
             hints, confidence = classical_hints(left, right, t_us, window_us, method="census_pattern",
                                                 f_mod=meta.get("projector_frequency_hz"), max_disp=max_disp)
         return predict(left, right, model=network, times_us=t_us, window_us=window_us, precision=precision,

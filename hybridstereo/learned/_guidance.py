@@ -1,4 +1,4 @@
-"""Guided stereo matching: Gaussian modulation of the cost volume around classical hints.
+"""Guided stereo matching: Gaussian modulation around classical hints, at the output or the cost volume.
 
 After Poggi et al., "Guided Stereo Matching" (CVPR 2019). At a pixel with a hint ``h`` of validity
 ``v ∈ [0, 1]`` the matching cost at every disparity ``d`` is multiplied by
@@ -20,7 +20,7 @@ cannot create evidence, only weigh it). ActiveEventNet+ modulates each bin's mat
 Full-resolution hints are brought to the cost-volume grid by :func:`pool_hints`: disparity divided
 by 4 and each 4×4 block reduced by the ``pooling`` rule (see :class:`GuidanceSettings`).
 
-The same factor can act at the output instead (:attr:`GuidanceSettings.where`): there it multiplies
+The same factor can act at the output instead (:attr:`GuidanceSettings.where`, the default): there it multiplies
 the final full-resolution disparity probabilities, i.e. ``log(factor)`` is added to the logits before
 the soft-argmin (:func:`output_prior`, width ``4c`` px). A confident hint then pulls the regressed
 disparity to the network's evidence near the hint at that pixel, whatever the aggregation did with

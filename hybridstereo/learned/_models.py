@@ -157,12 +157,13 @@ class ActiveEventNet(_Backbone):
             ``"last"``: the final stage only; ``"all"``: the four stages (for the loss).
         hints : Tensor, shape (B, H, W), optional
             Disparity hints in full-resolution pixels (NaN = none), e.g. from the classical track;
-            they modulate the cost volume (guided stereo, see ``hybridstereo.learned._guidance``).
+            they weigh the output probabilities and/or the cost volume (``guidance.where``; see
+            ``hybridstereo.learned._guidance``).
             None: the unguided network, bit-identical to calling it without the argument.
         hint_confidence : Tensor, shape (B, H, W), optional
             Confidence of each hint in [0, 1] (None: 1).
         guidance : GuidanceSettings, optional
-            Gain, width and pooling of the modulation (None: the paper's k = 10, c = 1).
+            Gain, width, pooling and place of the modulation (None: k = 10, c = 1, at the output).
 
         Returns
         -------
@@ -255,13 +256,14 @@ class ActiveEventNetPlus(_Backbone):
             T time bins, oldest first.
         stages : {"last", "all"}
         hints : Tensor, shape (B, H, W) or (B, T, H, W), optional
-            Disparity hints in full-resolution pixels (NaN = none) that modulate each bin's cost
-            volume: one map per sample (used for the bins ``guidance.bins`` names) or one per bin.
+            Disparity hints in full-resolution pixels (NaN = none): one map per sample or one per bin.
+            At the cost stage they modulate the cost volume of the bins ``guidance.bins`` names (per-bin
+            maps: each its own bin); at the output stage the reference bin's map weighs the output.
             None: the unguided network, bit-identical to calling it without the argument.
         hint_confidence : Tensor, same shape as ``hints``, optional
             Confidence in [0, 1] (None: 1).
         guidance : GuidanceSettings, optional
-            None: the paper's k = 10, c = 1, every bin.
+            None: k = 10, c = 1, at the output.
 
         Returns
         -------

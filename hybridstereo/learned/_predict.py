@@ -210,13 +210,13 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         Samples per forward pass.
     hints : array or Tensor, shape (H, W) or (N, H, W), float, optional
         Disparity hints in full-resolution pixels (NaN = no hint), one map per output map (e.g. the
-        classical answers of :func:`classical_hints`); they modulate the cost volume (guided stereo,
-        Poggi et al. 2019; no retraining needed). ActiveEventNet+ applies them to the bins
-        ``guidance.bins`` names. None: the unguided prediction, unchanged.
+        classical answers of :func:`classical_hints`); a Gaussian factor around each hint weighs the
+        output probabilities and/or the cost volume (``guidance.where``; guided stereo, Poggi et al.
+        2019; no retraining needed). None: the unguided prediction, unchanged.
     hint_confidence : array or Tensor, same shape as ``hints``, optional
         Confidence of each hint in [0, 1]; None: 1 for every hint.
     guidance : GuidanceSettings, optional
-        Gain ``k``, width ``c``, pooling rule (None: the paper's k = 10, c = 1, confident majority).
+        Gain ``k``, width ``c``, pooling rule, place (None: k = 10, c = 1, confident majority, at the output).
     frames_left, frames_right : uint8 array, shape (H, W), (F, H, W) or (F, H, W, 3), optional
         APS frames for ``activeeventnet_plus_fusion``. With event streams, each output map takes the
         newest frame at or before its label time (``frame_times_us``), whatever its age; a map with
