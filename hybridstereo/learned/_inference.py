@@ -74,15 +74,11 @@ def conv2d_activation(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor 
 
 
 class FusedConvActivation(torch.nn.Module):
-    """A Conv2d and the ReLU/ReLU6 after it as one oneDNN call on CPU (one pass over the output).
-
-    Under CPU autocast the input, weight and bias are cast to the autocast dtype first, as autocast
-    would for the convolution. On other devices, or without oneDNN, it runs the two modules.
-    """
+    """A Conv2d and the ReLU/ReLU6 after it, run by :func:`conv2d_activation` (one pass over the output)."""
 
     def __init__(self, conv: torch.nn.Conv2d, activation: torch.nn.Module):
         super().__init__()
-        self.conv, self.activation = conv, activation
+        self.conv = conv
         self.post_op, self.scalars = _POST_OPS[type(activation)]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -94,8 +90,10 @@ class FusedConvActivation(torch.nn.Module):
 
 def fuse_activations(model: torch.nn.Module) -> torch.nn.Module:
     """Replace each Conv2d followed (after any ``nn.Identity``) by a ReLU/ReLU6 in an ``nn.Sequential`` with
-    :class:`FusedConvActivation`, in place; eval mode only. Run :func:`fold_batchnorm` first (a
-    BatchNorm between the two blocks the fusion)."""
+    :class:`FusedConvActivation`, in place; eval mode only.
+
+    Run :func:`fold_batchnorm` first: a BatchNorm between the two blocks the fusion.
+    """
     if model.training:
         raise ModelSettingsError("fuse_activations: the model is in training mode; call model.eval() first")
     for module in list(model.modules()):
