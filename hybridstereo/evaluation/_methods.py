@@ -92,12 +92,11 @@ def _census_pattern(max_disp: int) -> StreamMethod:
 
 def _learned(model: str, *, weights=None, precision: str = "fp32", device: str = "cpu", guided: bool = False,
              max_disp: int = CLASSICAL_MAX_DISP, guidance=None) -> StreamMethod:
-    from ..learned import classical_hints, fold_batchnorm, fuse_activations, predict
-    from ..learned._predict import _resolve_model
+    from ..learned import classical_hints, fold_batchnorm, fuse_activations, load_network, predict
 
     # as predict(model=...) resolves it: missing shipped weights raise MissingWeightsError saying how to
     # train them; a file holding the other network raises WeightsError
-    network = _resolve_model(model, weights, None).eval()
+    network = load_network(model, weights).eval()
     num_bins = int(getattr(network.settings, "num_bins", 1))
     n_params = sum(p.numel() for p in network.parameters())
     network = fuse_activations(fold_batchnorm(network)).to(device)
@@ -185,11 +184,10 @@ def _weights_frame_rate(weights) -> float | None:
 
 def _fusion(*, weights=None, precision: str = "fp32", device: str = "cpu", modality: str | None = None,
             frame_rate_hz: float | None = None) -> StreamMethod:
-    from ..learned import ModelSettingsError, fold_batchnorm, fuse_activations, predict
+    from ..learned import ModelSettingsError, fold_batchnorm, fuse_activations, load_network, predict
     from ..learned._fusion import MODALITIES
-    from ..learned._predict import _resolve_model
 
-    network = _resolve_model("activeeventnet_plus_fusion", weights, None).eval()
+    network = load_network("activeeventnet_plus_fusion", weights).eval()
     trained = network.settings.modality
     modality = trained if modality is None else modality
     if modality not in MODALITIES:

@@ -21,7 +21,15 @@ from ._weights import MODELS, load_weights, shipped_weights_path
 PRECISIONS = ("fp32", "bf16")
 
 
-def _resolve_model(model, weights, max_disp):
+def load_network(model="activeeventnet", weights=None, max_disp: int | None = None) -> torch.nn.Module:
+    """The network :func:`predict` runs for ``model``/``weights`` (arguments as there).
+
+    ``model``: ``"activeeventnet"``, ``"activeeventnet_plus"`` or ``"activeeventnet_plus_fusion"``
+    (``weights=None``: its shipped weights, else a weights file) or a network instance (``weights``,
+    if given, are loaded into it).
+    ``max_disp``: when given, checked against the network's. Raises MissingWeightsError (with the
+    command that trains them), WeightsError or ModelSettingsError.
+    """
     if isinstance(model, (ActiveEventNet, ActiveEventNetPlus)):
         net = load_weights(weights, model) if weights is not None else model
     elif isinstance(model, str) and model in MODELS:
@@ -237,7 +245,7 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         raise ModelSettingsError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     from ..events import EventStream
 
-    net = _resolve_model(model, weights, max_disp)
+    net = load_network(model, weights, max_disp)
     if net is not model:  # a network we loaded: free to rewrite it for inference
         fuse_activations(fold_batchnorm(net.eval()))
         if precision == "bf16":

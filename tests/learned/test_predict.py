@@ -143,3 +143,17 @@ def test_corrupted_and_mismatched_files_raise_weights_error(tiny_net, tmp_path):
         load_weights(bad_settings)
     with pytest.raises(MissingWeightsError):
         load_weights(tmp_path / "absent.safetensors")
+
+
+def test_load_network_is_what_predict_runs(tiny_net, tmp_path, monkeypatch):
+    from hybridstereo.learned import load_network
+
+    path = save_weights(tiny_net, tmp_path / "activeeventnet.safetensors")
+    monkeypatch.setattr(_weights, "WEIGHTS_DIR", tmp_path)
+    shipped = load_network("activeeventnet")
+    assert type(shipped) is type(tiny_net) and shipped.settings == tiny_net.settings
+    assert load_network(tiny_net) is tiny_net and load_network(tiny_net, weights=path) is tiny_net
+    with pytest.raises(ModelSettingsError, match="model must be one of"):
+        load_network("psmnet")
+    with pytest.raises(WeightsError, match="max_disp=192 was asked for"):
+        load_network("activeeventnet", max_disp=192)
