@@ -65,7 +65,9 @@ def train_row(data: Path, runs: Path, name: str, overrides: dict, args):
     run = runs / name.replace(" ", "").replace("=", "")
     steps, minutes = parse_budget(args.budget)
     start = time.monotonic()
-    summary = train(settings, data, run, budget_steps=steps, budget_minutes=minutes, progress=False)
+    init = args.init_weights.get(settings.model)  # fine-tune every row of that model from one file
+    summary = train(settings, data, run, budget_steps=steps, budget_minutes=minutes, progress=False,
+                    init_weights=init)
     print(f"  trained {run.name}: step {summary['step']} ({time.monotonic() - start:.0f} s)", flush=True)
     if (run / "best.safetensors").is_file():
         return settings, load_weights(run / "best.safetensors")
@@ -168,7 +170,15 @@ def main() -> None:
     ap.add_argument("--max-samples", type=int, default=32, help="validation and test samples scored")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    ap.add_argument("--init-weights", action="append", default=[], metavar="MODEL=FILE",
+                    help="start every new row of MODEL from FILE (e.g. activeeventnet_plus=hybridstereo/weights/"
+                         "activeeventnet_plus.safetensors: the temporal-length rows share the per-pixel cell's "
+                         "weights, so one trained network can be fine-tuned with each T); repeatable")
     args = ap.parse_args()
+    pairs = [item.partition("=") for item in args.init_weights]
+    if any(not sep or not path for _, sep, path in pairs):
+        ap.error("--init-weights takes MODEL=FILE")
+    args.init_weights = {model: path for model, _, path in pairs}
 
     import torch
 
