@@ -114,7 +114,11 @@ def test_real_stereo_pair_pattern_lands_consistently_in_both_views():
         return np.corrcoef(left[yy[k], xx[k]], right[yy[k], xs[k]])[0, 1]
 
     assert corr(0) > 0.5 and corr(0) > max(corr(-3), corr(3)) + 0.2
-    assert 1.0 < np.nanmin(r.disparity) and np.nanmax(r.disparity) < 60 * 160 / 741 + 1
+    # the Middlebury pair's disparities lie in 7.2 … 59.9 px at its 741 px width: rendered at 160 px they
+    # must scale with the width (+1 px of rasterisation), so a pair rendered at the wrong scale fails
+    source_max_disp_px, source_width_px = 60.0, 741
+    assert 1.0 < np.nanmin(r.disparity)
+    assert np.nanmax(r.disparity) < source_max_disp_px * s.rig.width / source_width_px + 1
 
 
 def test_dataset_puts_the_real_pair_in_test_only(tmp_path):
