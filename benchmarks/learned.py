@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, CostVolume, StreamingActiveEventNetPlus,
-                                  export_onnx, fold_batchnorm, fuse_activations, to_channels_last)
+                                  export_onnx, fold_batchnorm, prepare_for_inference, to_channels_last)
 
 
 def median_ms(fn, *, repeats: int, warmup: int = 1) -> float:
@@ -73,7 +73,7 @@ def bench_network(height, width, max_disp, repeats, threads, onnx):
     net_cl.load_state_dict(net.state_dict())
     net_cl = to_channels_last(net_cl)
     folded = fold_batchnorm(copy.deepcopy(net))
-    fast = to_channels_last(fuse_activations(fold_batchnorm(copy.deepcopy(net))))  # what predict(bf16) runs
+    fast = prepare_for_inference(copy.deepcopy(net), "bf16")  # what predict(precision="bf16") runs
     cl = [t.contiguous(memory_format=torch.channels_last) for t in (left, right)]
     rows = [("eager loop fp32 (reference)", median_ms(lambda: loop(left, right), repeats=repeats)),
             ("eager batched fp32", median_ms(lambda: net(left, right), repeats=repeats)),

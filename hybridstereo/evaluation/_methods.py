@@ -92,14 +92,14 @@ def _census_pattern(max_disp: int) -> StreamMethod:
 
 def _learned(model: str, *, weights=None, precision: str = "fp32", device: str = "cpu", guided: bool = False,
              max_disp: int = CLASSICAL_MAX_DISP, guidance=None) -> StreamMethod:
-    from ..learned import classical_hints, fold_batchnorm, fuse_activations, load_network, predict
+    from ..learned import classical_hints, load_network, predict, prepare_for_inference
 
     # as predict(model=...) resolves it: missing shipped weights raise MissingWeightsError saying how to
     # train them; a file holding the other network raises WeightsError
     network = load_network(model, weights).eval()
     num_bins = int(getattr(network.settings, "num_bins", 1))
     n_params = sum(p.numel() for p in network.parameters())
-    network = fuse_activations(fold_batchnorm(network)).to(device)
+    network = prepare_for_inference(network, precision).to(device)
 
     def run(left, right, t_us, window_us, meta):
         hints = confidence = None
@@ -184,7 +184,7 @@ def _weights_frame_rate(weights) -> float | None:
 
 def _fusion(*, weights=None, precision: str = "fp32", device: str = "cpu", modality: str | None = None,
             frame_rate_hz: float | None = None) -> StreamMethod:
-    from ..learned import ModelSettingsError, fold_batchnorm, fuse_activations, load_network, predict
+    from ..learned import ModelSettingsError, load_network, predict, prepare_for_inference
     from ..learned._fusion import MODALITIES
 
     network = load_network("activeeventnet_plus_fusion", weights).eval()
@@ -196,7 +196,7 @@ def _fusion(*, weights=None, precision: str = "fp32", device: str = "cpu", modal
         raise ModelSettingsError(f"modality {modality!r}: the weights were trained for {trained!r} (an "
                                  "'events+frames' network also runs as 'events'; otherwise train for the modality)")
     n_params = sum(p.numel() for p in network.parameters())
-    network = fuse_activations(fold_batchnorm(network)).to(device)
+    network = prepare_for_inference(network, precision).to(device)
 
     def run(left, right, t_us, window_us, meta, frames):
         if frames is None and modality == "frames":  # no frame yet: no answer

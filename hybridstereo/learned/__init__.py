@@ -15,7 +15,7 @@ from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion, ActiveEventNetPlusFusionSettings, CostFusion, frames_to_tensor
 from ._guidance import GuidanceSettings, classical_hints, modulate_cost, pool_hints
 from ._models import ActiveEventNet, ActiveEventNetPlus
-from ._inference import fold_batchnorm, fuse_activations, to_channels_last
+from ._inference import fold_batchnorm, fuse_activations, prepare_for_inference, to_channels_last
 from ._predict import load_network, pad_for_network, predict
 from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
 from ._streaming import StreamingActiveEventNetPlus
@@ -25,5 +25,5 @@ __all__ = [
     "COST_VOLUMES", "MODALITIES", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusFusion",
     "ActiveEventNetPlusFusionSettings", "ActiveEventNetPlusSettings", "ActiveEventNetSettings", "CostFusion",
     "CostVolume", "GuidanceSettings", "MissingFramesError", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
-    "classical_hints", "export_onnx", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_network", "load_weights", "modulate_cost", "pad_for_network", "pool_hints", "predict", "save_weights", "shipped_weights_path", "to_channels_last",
+    "classical_hints", "export_onnx", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_network", "load_weights", "modulate_cost", "pad_for_network", "pool_hints", "predict", "prepare_for_inference", "save_weights", "shipped_weights_path", "to_channels_last",
 ]

@@ -124,5 +124,5 @@ class Heads(nn.Module):
         with torch.autocast(cost.device.type, enabled=False):  # the full-resolution volume in float32
             logits = upsample_cost(scores.float(), self.upsample, size)
         if prior is not None:
-            logits = logits + prior.to(logits.dtype)
+            logits = logits + prior
         return soft_argmin(logits)

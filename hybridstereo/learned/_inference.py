@@ -110,3 +110,12 @@ def fuse_activations(model: torch.nn.Module) -> torch.nn.Module:
                 module[i] = FusedConvActivation(conv, module[j])
                 module[j] = torch.nn.Identity()
     return model
+
+
+def prepare_for_inference(model: torch.nn.Module, precision: str = "fp32") -> torch.nn.Module:
+    """All rewrites above, in place: eval mode, BatchNorm folded, activations fused, and for
+    ``precision="bf16"`` channels-last weights. What :func:`~hybridstereo.learned.predict` and
+    ``hybridstereo eval`` do to a network they load themselves."""
+    fuse_activations(fold_batchnorm(model.eval()))
+    return to_channels_last(model) if precision == "bf16" else model
+

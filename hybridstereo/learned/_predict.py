@@ -14,7 +14,7 @@ from ._data import keep_torch_threads
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import ActiveEventNetPlusFusion, frames_to_tensor
 from ._guidance import check_guidance
-from ._inference import fold_batchnorm, fuse_activations, to_channels_last
+from ._inference import prepare_for_inference
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._weights import MODELS, load_weights, shipped_weights_path
 
@@ -247,9 +247,7 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
 
     net = load_network(model, weights, max_disp)
     if net is not model:  # a network we loaded: free to rewrite it for inference
-        fuse_activations(fold_batchnorm(net.eval()))
-        if precision == "bf16":
-            to_channels_last(net)
+        prepare_for_inference(net, precision)
     if return_confidence and not isinstance(net, ActiveEventNet):
         raise ModelSettingsError("return_confidence is offered for ActiveEventNet only")
     if isinstance(left, EventStream):
