@@ -4,9 +4,13 @@ Run (quiet machine, 2 cores as in the issue):
 
     .venv/bin/python benchmarks/learned.py --threads 2 --sizes 352x272 640x480
 
-Prints median milliseconds after warm-up and the ratio to the fp32 loop reference of the same run,
+Prints median milliseconds after warm-up and the ratio to the fp32 loop reference of the same run
+(the whole-network rows timed in interleaved rounds),
 for the cost-volume stage alone and for the whole network, plus the per-bin latency of streaming
-ActiveEventNet+ against ActiveEventNet. Weights are random (latency does not depend on them).
+ActiveEventNet+ against ActiveEventNet. The whole-network reference is the reference code's computation:
+the per-disparity cost-volume loop and the two-step head (192-plane volume, softmax); every other row,
+one "loop, fused head" row included, takes the fused CPU head. Weights are random (latency does not
+depend on them).
 """
 
 from __future__ import annotations
@@ -33,6 +37,21 @@ def median_ms(fn, *, repeats: int, warmup: int = 1) -> float:
         fn()
         times.append((time.perf_counter() - t0) * 1e3)
     return statistics.median(times)
+
+
+def interleaved_medians_ms(fns, *, repeats: int, warmup: int = 1) -> list[float]:
+    """Median ms of each function, timed in ``repeats`` rounds that call every function once in turn,
+    so a slow spell of a shared machine hits every row alike (block timing made ratios drift by ±20 %)."""
+    for fn in fns:
+        for _ in range(warmup):
+            fn()
+    times = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, out in zip(fns, times):
+            t0 = time.perf_counter()
+            fn()
+            out.append((time.perf_counter() - t0) * 1e3)
+    return [statistics.median(t) for t in times]
 
 
 def bf16(fn):
@@ -69,18 +88,23 @@ def bench_network(height, width, max_disp, repeats, threads, onnx):
     net = ActiveEventNet(max_disp=max_disp).eval()
     loop = ActiveEventNet(max_disp=max_disp, reference_loop=True).eval()
     loop.load_state_dict(net.state_dict())
+    reference = copy.deepcopy(loop)
+    reference.heads.fused_inference = False  # the reference code's head: 192-plane volume, softmax
     net_cl = ActiveEventNet(max_disp=max_disp).eval()
     net_cl.load_state_dict(net.state_dict())
     net_cl = to_channels_last(net_cl)
     folded = fold_batchnorm(copy.deepcopy(net))
     fast = prepare_for_inference(copy.deepcopy(net), "bf16")  # what predict(precision="bf16") runs
     cl = [t.contiguous(memory_format=torch.channels_last) for t in (left, right)]
-    rows = [("eager loop fp32 (reference)", median_ms(lambda: loop(left, right), repeats=repeats)),
-            ("eager batched fp32", median_ms(lambda: net(left, right), repeats=repeats)),
-            ("eager batched fp32, BatchNorm folded", median_ms(lambda: folded(left, right), repeats=repeats)),
-            ("eager batched bf16 autocast", median_ms(bf16(lambda: net(left, right)), repeats=repeats)),
-            ("eager batched bf16, channels-last", median_ms(bf16(lambda: net_cl(*cl)), repeats=repeats)),
-            ("bf16, channels-last, BN+act fused (predict)", median_ms(bf16(lambda: fast(*cl)), repeats=repeats))]
+    variants = [("eager loop fp32 (reference)", lambda: reference(left, right)),
+                ("eager loop fp32, fused head", lambda: loop(left, right)),
+                ("eager batched fp32", lambda: net(left, right)),
+                ("eager batched fp32, BatchNorm folded", lambda: folded(left, right)),
+                ("eager batched bf16 autocast", bf16(lambda: net(left, right))),
+                ("eager batched bf16, channels-last", bf16(lambda: net_cl(*cl))),
+                ("bf16, channels-last, BN+act fused (predict)", bf16(lambda: fast(*cl)))]
+    rows = list(zip([name for name, _ in variants],
+                    interleaved_medians_ms([fn for _, fn in variants], repeats=repeats)))
     if onnx:
         import onnxruntime as ort
 
@@ -92,7 +116,6 @@ def bench_network(height, width, max_disp, repeats, threads, onnx):
             feeds = {"left": left.numpy(), "right": right.numpy()}
             rows.append(("ONNX Runtime fp32", median_ms(lambda: session.run(None, feeds), repeats=repeats)))
     report(f"ActiveEventNet, whole network, {width}x{height}, max_disp {max_disp}", rows, True)
-    return rows[1][1]
 
 
 def bench_streaming(height, width, max_disp, repeats):

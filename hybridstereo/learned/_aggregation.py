@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ._blocks import BLOCKS, conv_bn
+from ._fused_regression import fused_soft_argmin_x4
 
 
 class Hourglass(nn.Module):
@@ -113,16 +114,36 @@ class Heads(nn.Module):
         self.max_disp = max_disp
         self.classifiers = nn.ModuleList([make_head(channels) for _ in range(self.num_stages)])
         self.register_buffer("upsample", linear_upsample_matrix(channels, max_disp), persistent=False)
+        #: CPU inference through the fused head (False: the two-step reference head, e.g. for benchmarks)
+        self.fused_inference = True
+
+    def _fused(self, scores: torch.Tensor) -> bool:
+        """True when the fused upsampling + soft-argmin applies: CPU inference, no tracer, D = 4·D'."""
+        return (self.fused_inference and scores.device.type == "cpu" and not torch.is_grad_enabled() and not torch.jit.is_tracing()
+                and self.max_disp == 4 * scores.shape[1])
 
     def stage(self, index: int, cost: torch.Tensor, size: tuple[int, int],
               prior: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Disparity and peak probability ``[B, H, W]`` of stage ``index`` from its cost ``[B, D', h, w]``.
 
         ``prior``: a log-prior ``[B, max_disp, H, W]`` added to the logits (output-stage guidance), or None.
+        CPU inference takes the fused head (:mod:`._fused_regression`: the same outputs to ~1e-4 px without
+        the full-resolution volume); with a prior, pixels whose prior is 0 keep the fused output, so
+        they equal the unguided network's bit for bit. Training, export and GPUs run the two steps.
         """
         scores = self.classifiers[index](cost)
+        fused = self._fused(scores)
         with torch.autocast(cost.device.type, enabled=False):  # the full-resolution volume in float32
+            if fused:
+                knots = F.interpolate(scores.float().contiguous(), size=size, mode="bilinear", align_corners=False)
+                unguided = fused_soft_argmin_x4(knots)
+                if prior is None:
+                    return unguided
             logits = upsample_cost(scores.float(), self.upsample, size)
-        if prior is not None:
-            logits = logits + prior
-        return soft_argmin(logits)
+        if prior is None:
+            return soft_argmin(logits)
+        guided = soft_argmin(logits + prior)
+        if not fused:
+            return guided
+        hinted = (prior != 0).any(dim=1)
+        return tuple(torch.where(hinted, g, u) for g, u in zip(guided, unguided))

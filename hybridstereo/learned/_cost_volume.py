@@ -62,6 +62,13 @@ def _batch_norm(x: torch.Tensor, bn: nn.modules.batchnorm._BatchNorm) -> torch.T
     return F.batch_norm(x, bn.running_mean, bn.running_var, bn.weight, bn.bias, use_batch_stats, bn.momentum, bn.eps)
 
 
+def _zero_left_columns(x: torch.Tensor, starts) -> None:
+    """In place: ``x[n, :, :, :starts[n]] = 0`` for ``x`` ``[N, C, h, w]`` (the masked columns only)."""
+    for n, start in enumerate(starts):
+        if start:
+            x[n, :, :, :start].zero_()
+
+
 class CostVolume(nn.Module):
     """Cost volume over ``num_disp`` (= D') disparities; see the module docstring for the kinds.
 
@@ -124,8 +131,9 @@ class CostVolume(nn.Module):
         return cost
 
     # ------------------------------------------------------------------ batched form
-    def _stack_2d(self, x, mask):
-        """The Conv3d stack as grouped 2-D convolutions on ``[N, 64, h, w]``; ``mask`` ``[N, 1, 1, w]``.
+    def _stack_2d(self, x, mask, starts):
+        """The Conv3d stack as grouped 2-D convolutions on ``[N, 64, h, w]``; ``mask`` ``[N, 1, 1, w]``
+        (0 left of each sample's disparity, 1 elsewhere); ``starts``: those disparities, one int per sample.
 
         Depth position j of a layer with depth kernel k reads input positions ``k·j … k·j + k − 1``;
         with the depth positions laid out as channel groups, that is a 2-D convolution with one group
@@ -148,7 +156,7 @@ class CostVolume(nn.Module):
             weight, bias = weight.repeat(depth, 1, 1, 1), bias.repeat(depth)
             if fold and not _functional():  # inference: convolution and ReLU as one call
                 x = conv2d_activation(x, weight, bias, padding=(1, 1), groups=depth, post_op="relu")
-                x = x.mul_(mask.to(x.dtype))
+                _zero_left_columns(x, starts)
             else:
                 x = F.conv2d(x, weight, bias, padding=1, groups=depth)
                 if not fold:
@@ -216,7 +224,7 @@ class CostVolume(nn.Module):
             return (left.unsqueeze(1) * mask * shifted).mean(dim=2)
         x = self._pair_volume(left, right, padded, ds, mask, d0, d1)
         mask = mask.reshape(1, n_d, 1, 1, w).expand(b, n_d, 1, 1, w).reshape(b * n_d, 1, 1, w)
-        out = self._stack_2d(x, mask)
+        out = self._stack_2d(x, mask, [d for _ in range(b) for d in range(d0, d1)])
         return out.reshape(b, n_d, h, w) * mask.reshape(b, n_d, 1, w).to(out.dtype)
 
     def _batched(self, left, right):

@@ -237,7 +237,7 @@ def modulate_cost(cost: torch.Tensor, hints_q: torch.Tensor, validity: torch.Ten
 
 
 def output_prior(hints: torch.Tensor, confidence: torch.Tensor | None, *, max_disp: int, k: float = 10.0,
-                 c: float = 1.0, min_confidence: float = 0.0) -> torch.Tensor:
+                 c: float = 1.0, min_confidence: float = 0.0) -> torch.Tensor | None:
     """Log of the guidance factor at full resolution, to be added to the final logits.
 
     Parameters
@@ -254,12 +254,15 @@ def output_prior(hints: torch.Tensor, confidence: torch.Tensor | None, *, max_di
 
     Returns
     -------
-    Tensor, shape (B, max_disp, H, W), float32
-        ``log(max(1 − v + v·k·exp(−(d − h)²/(2(4c)²)), PRIOR_FLOOR))``; exactly 0 where there is no hint.
+    Tensor, shape (B, max_disp, H, W), float32, or None
+        ``log(max(1 − v + v·k·exp(−(d − h)²/(2(4c)²)), PRIOR_FLOOR))``; exactly 0 where there is no hint;
+        None when no pixel has one (the unguided output, bit for bit).
     """
     h = hints.float()
     v = torch.ones_like(h) if confidence is None else torch.nan_to_num(confidence.float(), nan=0.0)
     valid = torch.isfinite(h) & (h >= 0) & (h < max_disp) & (v > 0) & (v >= min_confidence)
+    if not torch.jit.is_tracing() and not bool(valid.any()):
+        return None
     v = torch.where(valid, v, torch.zeros_like(v)).unsqueeze(1)
     h = torch.where(valid, h, torch.zeros_like(h)).unsqueeze(1)
     d = torch.arange(max_disp, device=h.device, dtype=torch.float32).reshape(1, -1, 1, 1)
