@@ -11,7 +11,7 @@ there is no answer; ``return_confidence=True`` adds a confidence map in [0, 1].
   in Numba with reusable buffers (``_kernels.py``; NumPy references in ``_reference.py``).
 * :func:`reconstruct`, :class:`IntensityReconstructor` — complementary-filter intensity
   from events (and APS frames); :func:`sgm_on_reconstruction` is the paper's "SGM" baseline.
-* :func:`estimate_modulation`, :func:`clock_offset_us`, :func:`pattern_image`,
+* :func:`estimate_modulation`, :func:`clock_offset_us`, :func:`choose_sharpness`, :func:`pattern_image`,
   :func:`pattern_evidence`, :func:`pattern_sgm` — projector-aware matching.
 
 Tests: ``.venv/bin/pytest tests/classical -q`` (the 8-path reference checks are
@@ -20,12 +20,12 @@ Tests: ``.venv/bin/pytest tests/classical -q`` (the 8-path reference checks are
 
 from ._census import CensusMatcher, CensusSettings, census_sgm, census_transform, hamming_cost_volume
 from ._inputs import ClassicalError, bins_as_uint8
-from ._pattern import (clock_offset_us, estimate_modulation, lock_in, pattern_evidence, pattern_image,
-                       pattern_sgm)
+from ._pattern import (choose_sharpness, clock_offset_us, estimate_modulation, lock_in, pattern_evidence,
+                       pattern_image, pattern_sgm)
 from ._reconstruct import IntensityReconstructor, ReconstructionSettings, reconstruct, sgm_on_reconstruction
 from ._sgm import SGBMSettings, from_opencv_disparity, sgm
 
 __all__ = ["CensusMatcher", "CensusSettings", "ClassicalError", "IntensityReconstructor", "ReconstructionSettings",
-           "SGBMSettings", "bins_as_uint8", "census_sgm", "census_transform", "clock_offset_us", "estimate_modulation",
+           "SGBMSettings", "bins_as_uint8", "census_sgm", "choose_sharpness", "census_transform", "clock_offset_us", "estimate_modulation",
            "from_opencv_disparity", "hamming_cost_volume", "lock_in", "pattern_evidence", "pattern_image", "pattern_sgm",
            "reconstruct", "sgm", "sgm_on_reconstruction"]

@@ -165,8 +165,69 @@ def _kernel_weights(theta: np.ndarray, sharpness: float) -> np.ndarray:
     return np.exp(sharpness * (np.cos(theta) - 1.0)) - mean
 
 
+def _edge_phase(events: EventStream, f_hz: float, phase: float) -> np.ndarray:
+    """Phase (rad) of each event relative to the edge it should belong to: ON ↔ rising (0), OFF ↔ falling (π)."""
+    return _phase_of(events.t, f_hz) - phase - np.pi * (1 - events.p.astype(np.float64))
+
+
+#: Kernel concentrations :func:`choose_sharpness` picks from.
+SHARPNESS_GRID = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
+_PHASE_BINS = 256
+
+
+def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
+                     candidates=SHARPNESS_GRID) -> float:
+    """Phase-kernel concentration κ with the best per-event signal-to-noise on ``events``.
+
+    With ``g_κ`` the zero-mean kernel of :func:`pattern_image`, events at unrelated phases add 0
+    on average and phase-locked ones ``E[g_κ]``, so ``E[g_κ] / sqrt(E[g_κ²])`` over the events'
+    own phase histogram scores how well κ separates dots from the rest: a sharp kernel where the
+    dot events are tightly locked among many others (texture, motion: κ = 8–16 measured), a broad
+    one where they are spread in phase and little else fires (low light's slow photoreceptor:
+    κ = 0.25). The pattern images of both cameras should use the same κ.
+
+    Parameters
+    ----------
+    events : EventStream
+        Events of one camera, e.g. the history the phase was estimated from.
+    f_mod_hz, phase : float
+        Projector frequency (Hz) and phase (rad, module convention).
+    candidates : sequence of float
+        κ values to choose from.
+
+    Returns
+    -------
+    sharpness : float
+        The best candidate; 4.0 when ``events`` is empty.
+    """
+    _check_stream("events", events)
+    f = check_float("f_mod_hz", f_mod_hz, minimum=0.0, open_min=True)
+    grid = [check_float("candidates", k, minimum=0.0, open_min=True) for k in candidates]
+    if not grid:
+        raise ClassicalError("candidates: expected at least one sharpness")
+    if len(events) == 0:
+        return 4.0
+    theta = np.mod(_edge_phase(events, f, check_float("phase", phase, minimum=-1e9)), TWO_PI)
+    counts = np.bincount(np.minimum((theta * (_PHASE_BINS / TWO_PI)).astype(np.int64), _PHASE_BINS - 1),
+                         minlength=_PHASE_BINS).astype(np.float64)
+    centres = (np.arange(_PHASE_BINS) + 0.5) * (TWO_PI / _PHASE_BINS)
+    scores = []
+    for k in grid:
+        g = _kernel_weights(centres, k)
+        scores.append(counts @ g / np.sqrt(counts.sum() * (counts @ (g * g))))
+    return float(grid[int(np.argmax(scores))])
+
+
+def _check_sharpness(sharpness):
+    if isinstance(sharpness, str):
+        if sharpness != "auto":
+            raise ClassicalError(f"sharpness: expected a positive number or 'auto', found {sharpness!r}")
+        return sharpness
+    return check_float("sharpness", sharpness, minimum=0.0, open_min=True)
+
+
 def pattern_image(stream: EventStream, t_end_us: int, window_us: int, f_mod=None, *, phase: float | None = None,
-                  sharpness: float = 4.0, history_us: int | None = None) -> np.ndarray:
+                  sharpness: float | str = "auto", history_us: int | None = None) -> np.ndarray:
     """Lock-in demodulated image of the projector's dots over ``[t_end_us − window_us, t_end_us)``.
 
     Each event gets the weight ``g(θ)`` of a zero-mean phase kernel, with θ its phase
@@ -185,10 +246,11 @@ def pattern_image(stream: EventStream, t_end_us: int, window_us: int, f_mod=None
         events of ``history_us`` before ``t_end_us`` when None.
     phase : float, optional
         Projector phase (rad, module convention); estimated from the same history when None.
-    sharpness : float
-        Kernel concentration κ: the kernel's half width is about ``1/(2π·f·√κ)`` s.
+    sharpness : float or "auto"
+        Kernel concentration κ: the kernel's half width is about ``1/(2π·f·√κ)`` s. ``"auto"``:
+        :func:`choose_sharpness` on the history's events.
     history_us : int, optional
-        Events used to estimate f_mod/phase: default max(window_us, 0.5 s), ending at t_end_us.
+        Events used to estimate f_mod/phase/sharpness: default max(window_us, 0.5 s), ending at t_end_us.
 
     Returns
     -------
@@ -204,13 +266,15 @@ def pattern_image(stream: EventStream, t_end_us: int, window_us: int, f_mod=None
     _check_stream("stream", stream)
     if isinstance(window_us, bool) or not isinstance(window_us, (int, np.integer)) or window_us <= 0:
         raise ClassicalError(f"window_us: expected a positive integer, found {window_us!r}")
-    k = check_float("sharpness", sharpness, minimum=0.0, open_min=True)
+    k = _check_sharpness(sharpness)
     t_end_us = int(t_end_us)
-    if f_mod is None or phase is None:
+    past = None
+    if f_mod is None or phase is None or k == "auto":
         hist = max(int(window_us), 500_000) if history_us is None else int(history_us)
         past = stream.window(t_end_us - hist, t_end_us)
         if len(past) < 2:
             return np.zeros(stream.shape, np.float32)
+    if f_mod is None or phase is None:
         if f_mod is None:
             f_mod, phase_est = estimate_modulation(past)
         else:
@@ -218,12 +282,12 @@ def pattern_image(stream: EventStream, t_end_us: int, window_us: int, f_mod=None
         phase = phase_est if phase is None else phase
     f = check_float("f_mod", f_mod, minimum=0.0, open_min=True)
     phase = check_float("phase", phase, minimum=-1e9)
+    if k == "auto":
+        k = choose_sharpness(past, f, phase)
     win = stream.window(t_end_us - int(window_us), t_end_us)
     image = np.zeros(stream.shape, np.float64)
     if len(win):
-        # phase of each event relative to its expected edge: ON ↔ rising (0), OFF ↔ falling (π)
-        theta = _phase_of(win.t, f) - phase - np.pi * (1 - win.p.astype(np.float64))
-        weights = _kernel_weights(theta, k)
+        weights = _kernel_weights(_edge_phase(win, f, phase), k)
         flat = win.y.astype(np.int64) * stream.width + win.x.astype(np.int64)
         image = np.bincount(flat, weights=weights, minlength=stream.height * stream.width).reshape(stream.shape)
     n_edges = 2.0 * f * window_us * 1e-6
@@ -267,7 +331,7 @@ def _first_frequency(stream: EventStream, times: np.ndarray, hist_us: int, f_min
 
 
 def pattern_sgm(left: EventStream, right: EventStream, times_us, window_us: int, *, f_mod=None,
-                sharpness: float = 4.0, min_evidence: float = 0.01, clock_sync: bool = True,
+                sharpness: float | str = "auto", min_evidence: float = 0.01, clock_sync: bool = True,
                 return_confidence: bool = False, **census_kwargs):
     """Census SGM on lock-in pattern images, answering only where the dots are seen.
 
@@ -283,8 +347,9 @@ def pattern_sgm(left: EventStream, right: EventStream, times_us, window_us: int,
         0.5 s before the first bin end with at least 0.1 s of history (bins before it,
         if any, reuse that estimate). Each bin's phases come from the 0.5 s before its
         end (causal).
-    sharpness : float
-        Phase kernel concentration (see :func:`pattern_image`).
+    sharpness : float or "auto"
+        Phase kernel concentration (see :func:`pattern_image`); ``"auto"``: per bin,
+        :func:`choose_sharpness` on the left camera's history, used for both cameras.
     min_evidence : float
         Pixels whose local evidence (:func:`pattern_evidence` of the left pattern image)
         is below this get NaN: no dots in the window → no answer rather than a guess.
@@ -307,6 +372,7 @@ def pattern_sgm(left: EventStream, right: EventStream, times_us, window_us: int,
     _check_stream("right", right)
     times = np.atleast_1d(np.asarray(times_us, dtype=np.int64))
     m_ev = check_float("min_evidence", min_evidence, minimum=0.0)
+    sharpness = _check_sharpness(sharpness)
     hist = max(int(window_us), 500_000)
     if f_mod is None:
         f_mod = _first_frequency(left, times, hist)
@@ -320,8 +386,9 @@ def pattern_sgm(left: EventStream, right: EventStream, times_us, window_us: int,
             continue
         phi_l = estimate_modulation(past_l, f_mod_hz=f_mod)[1]
         phi_r = estimate_modulation(past_r, f_mod_hz=f_mod)[1] if clock_sync else phi_l
-        pats_l.append(pattern_image(left, int(t), window_us, f_mod, phase=phi_l, sharpness=sharpness))
-        pats_r.append(pattern_image(right, int(t), window_us, f_mod, phase=phi_r, sharpness=sharpness))
+        kappa = choose_sharpness(past_l, f_mod, phi_l) if sharpness == "auto" else sharpness
+        pats_l.append(pattern_image(left, int(t), window_us, f_mod, phase=phi_l, sharpness=kappa))
+        pats_r.append(pattern_image(right, int(t), window_us, f_mod, phase=phi_r, sharpness=kappa))
     pl, pr = np.stack(pats_l), np.stack(pats_r)
     win = WINDOWS[census_kwargs.get("window", "9x7")]
     evidence = pattern_evidence(pl, window=win)

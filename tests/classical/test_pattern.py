@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from hybridstereo import EventFormatError, EventStream
-from hybridstereo.classical import (ClassicalError, clock_offset_us, estimate_modulation, lock_in, pattern_evidence,
-                                    pattern_image, pattern_sgm)
+from hybridstereo.classical import (ClassicalError, choose_sharpness, clock_offset_us, estimate_modulation, lock_in,
+                                    pattern_evidence, pattern_image, pattern_sgm)
 from hybridstereo.classical import _reference as ref
 from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
 
@@ -68,6 +68,23 @@ def test_pattern_image_keeps_dots_and_suppresses_random_phase_events(small_pair,
     assert np.mean(img[:, : w // 2][~dots[:, : w // 2]]) < 0.15
 
 
+@pytest.mark.parametrize("jitter_us, noise_hz, expected", [(50.0, 400.0, (8.0, 16.0)), (2500.0, 0.0, (0.25, 0.5))])
+def test_choose_sharpness_follows_the_phase_spread_and_the_clutter(jitter_us, noise_hz, expected):
+    """Tightly locked dots among many random events want a sharp kernel; dots smeared over a wide
+    phase range (2.5 ms at 73 Hz is ~1.1 rad) with nothing else firing want a broad one."""
+    disp = np.full((40, 80), 6.0)
+    left, _, gt = blinking_dot_pair(disp, duration_us=300_000, f_mod_hz=73.0, jitter_us=jitter_us,
+                                    noise_hz=noise_hz, rng=3)
+    f, phase = estimate_modulation(left, f_mod_hz=73.0)
+    assert choose_sharpness(left, f, phase) in expected
+    assert choose_sharpness(left, f, phase, candidates=[4.0]) == 4.0
+    assert choose_sharpness(EventStream.empty(80, 40), f, phase) == 4.0
+    # matched to the events, the automatic kernel scores the dots at least as well as a fixed one
+    auto, fixed = (pattern_image(left, 300_000, 100_000, f, phase=phase, sharpness=k) for k in ("auto", 4.0))
+    dots = np.isfinite(gt)
+    assert auto[dots].mean() / max(auto[~dots].mean(), 1e-6) >= 0.9 * fixed[dots].mean() / max(fixed[~dots].mean(), 1e-6)
+
+
 def test_pattern_sgm_known_answer_and_no_dots(small_pair, rng):
     left, right, disp = small_pair
     d, c = pattern_sgm(left, right, [200_000, 300_000], 100_000, max_disp=32, return_confidence=True)
@@ -103,4 +120,8 @@ def test_errors(small_pair):
         pattern_image(left, 100_000, 0, f_mod=73.0)
     with pytest.raises(ClassicalError, match="f_mod_hz"):
         clock_offset_us(left, left, -1.0)
+    with pytest.raises(ClassicalError, match="sharpness"):
+        pattern_image(left, 100_000, 50_000, f_mod=73.0, sharpness="sharp")
+    with pytest.raises(ClassicalError, match="candidates"):
+        choose_sharpness(left, 73.0, 0.0, candidates=[])
     assert not pattern_image(EventStream.empty(120, 60), 100_000, 50_000).any()

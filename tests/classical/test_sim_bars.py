@@ -32,18 +32,13 @@ def test_static_projector_off_gives_no_pattern_answers():
     assert np.isfinite(d).mean() < 0.005
 
 
-LOW_LIGHT_MISS = pytest.mark.xfail(strict=True, reason=(
-    "measured 2026-12-15 with projector power 6: pattern vs plain EPE 0.3526 vs 0.3498, D1 0.0025 vs 0.0026, "
-    "density 0.73 vs 0.78; in low light the plain event image already holds little but the pattern"))
-
-
-@pytest.mark.parametrize("preset, kwargs", [("high-speed", {}), pytest.param("indoor", dict(light="low"),
-                                                                             marks=LOW_LIGHT_MISS),
-                                            ("texture-less", {})])
+@pytest.mark.parametrize("preset, kwargs", [("high-speed", {}), ("indoor", dict(light="low")), ("texture-less", {})])
 def test_pattern_aware_beats_plain_event_image(preset, kwargs):
     left, right, times, gt = _scene(preset, **kwargs)
     plain = evaluate(census_sgm(_bins(left, times), _bins(right, times), max_disp=64), gt, max_disp=192)
     aware = evaluate(pattern_sgm(left, right, times, WINDOW_US, max_disp=64), gt, max_disp=192)
+    print(f"{preset} {kwargs}: " + ", ".join(f"{k} plain {plain[k]:.4f} / pattern-aware {aware[k]:.4f}"
+                                             for k in ("epe", "d1", "density")))
     assert aware["epe"] <= plain["epe"] and aware["d1"] <= plain["d1"] and aware["density"] >= plain["density"]
 
 
