@@ -3,8 +3,10 @@
 Prints, all in one process so the ratios compare like with like:
 
 1. ms per pair at 346x260 for D = 64/96/192 on 1 and 2 threads (``cv2.setNumThreads`` and
-   ``numba.set_num_threads``): median (and best) over repeats after warm-up, and the ratio of
-   each method to OpenCV SGBM_3WAY of the same D and thread count;
+   ``numba.set_num_threads``): in rounds that run each method 4 times in a row, the median (and
+   best) of the back-to-back ("warm") calls and the median of each round's first ("cold") call,
+   right after the other matchers ran; the ratio of the census matcher to OpenCV SGBM_3WAY of the
+   same D and thread count;
 2. EPE, D1-all and density (``hybridstereo.metrics.evaluate``, max_disp 192) on simulated
    active-stereo bins with ground truth (count images of the label windows);
 3. pattern-aware matching (lock-in pattern images, ``pattern_sgm``) against the same census
@@ -55,15 +57,27 @@ def count_bins(stream, times_us):
     return rep.normalize_to_uint8(img)
 
 
-def timed(fn, repeats: int) -> tuple[float, float]:
-    fn()
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+def timed_rounds(fns: dict, rounds: int, block: int = 4) -> dict:
+    """``{name: (warm median ms, warm best ms, cold median ms)}`` from ``rounds`` rounds in which every
+    function runs ``block`` times in a row, in turn.
+
+    The first call of each block comes right after the other methods ran (their buffers in the
+    caches, the thread pools asleep): "cold". The other calls are back to back: "warm". Rounds
+    spread a slow spell of a shared machine over every method alike.
+    """
+    for fn in fns.values():
         fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts) * 1e3, min(ts) * 1e3
+        fn()
+    warm = {name: [] for name in fns}
+    cold = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            for i in range(block):
+                t0 = time.perf_counter()
+                fn()
+                (cold if i == 0 else warm)[name].append(time.perf_counter() - t0)
+    return {name: (statistics.median(warm[name]) * 1e3, min(warm[name]) * 1e3, statistics.median(cold[name]) * 1e3)
+            for name in fns}
 
 
 def opencv_matchers(max_disp: int):
@@ -85,19 +99,22 @@ def speed(left8: np.ndarray, right8: np.ndarray, repeats: int) -> None:
 
     from hybridstereo.classical import CensusMatcher
 
-    print(f"\n== speed: ms per pair, {left8.shape[1]}x{left8.shape[0]}, median (best) of {repeats}; "
-          "ratio = median / 3WAY median")
-    print(f"{'D':>4} {'thr':>3} | {'SGBM':>15} {'3WAY':>15} {'HH':>15} {'census':>15} | census/3WAY")
+    print(f"\n== speed: ms per pair, {left8.shape[1]}x{left8.shape[0]}, warm median (best) over {repeats} rounds "
+          "of 3 back-to-back calls, and the cold first call of each round; ratio = census / 3WAY median")
+    print(f"{'D':>4} {'thr':>3} | {'SGBM':>15} {'3WAY':>15} {'HH':>15} {'census':>15} | census/3WAY | "
+          f"cold 3WAY  census  ratio")
     for max_disp in (64, 96, 192):
         census = CensusMatcher(census_settings(max_disp))
         cv = opencv_matchers(max_disp)
         for threads in (1, 2):
             cv2.setNumThreads(threads)
             numba.set_num_threads(threads)
-            res = {name: timed(lambda m=m: m.compute(left8, right8), repeats) for name, m in cv.items()}
-            res["census"] = timed(lambda: census.compute(left8, right8), repeats)
+            fns = {name: (lambda m=m: m.compute(left8, right8)) for name, m in cv.items()}
+            fns["census"] = lambda: census.compute(left8, right8)
+            res = timed_rounds(fns, repeats)
             cols = " ".join(f"{res[k][0]:7.2f} ({res[k][1]:5.2f})" for k in ("SGBM", "3WAY", "HH", "census"))
-            print(f"{max_disp:4d} {threads:3d} | {cols} | {res['census'][0] / res['3WAY'][0]:.2f}")
+            cold = f"{res['3WAY'][2]:9.2f} {res['census'][2]:7.2f} {res['census'][2] / res['3WAY'][2]:6.2f}"
+            print(f"{max_disp:4d} {threads:3d} | {cols} | {res['census'][0] / res['3WAY'][0]:11.2f} | {cold}")
 
 
 def score(pred, gt) -> str:
