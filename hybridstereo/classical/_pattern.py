@@ -175,8 +175,11 @@ SHARPNESS_GRID = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
 _PHASE_BINS = 256
 
 
+DEFAULT_SHARPNESS = 4.0
+
+
 def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
-                     candidates=SHARPNESS_GRID) -> float:
+                     candidates=SHARPNESS_GRID, min_score: float = 0.1) -> float:
     """Phase-kernel concentration κ with the best per-event signal-to-noise on ``events``.
 
     With ``g_κ`` the zero-mean kernel of :func:`pattern_image`, events at unrelated phases add 0
@@ -184,7 +187,10 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
     own phase histogram scores how well κ separates dots from the rest: a sharp kernel where the
     dot events are tightly locked among many others (texture, motion: κ = 8–16 measured), a broad
     one where they are spread in phase and little else fires (low light's slow photoreceptor:
-    κ = 0.25). The pattern images of both cameras should use the same κ.
+    κ = 0.25). Where hardly any event is phase-locked (best score below ``min_score``; measured:
+    0.02 on a far outdoor scene whose dots stay under the contrast threshold, 0.5–0.9 where dots are
+    seen) the choice would fit noise, and the default κ = 4 is kept: a sharp kernel lets less noise
+    through the evidence test. The pattern images of both cameras should use the same κ.
 
     Parameters
     ----------
@@ -194,19 +200,23 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
         Projector frequency (Hz) and phase (rad, module convention).
     candidates : sequence of float
         κ values to choose from.
+    min_score : float
+        Smallest best score that is trusted.
 
     Returns
     -------
     sharpness : float
-        The best candidate; 4.0 when ``events`` is empty.
+        The best candidate; :data:`DEFAULT_SHARPNESS` when ``events`` is empty or no score reaches
+        ``min_score``.
     """
     _check_stream("events", events)
     f = check_float("f_mod_hz", f_mod_hz, minimum=0.0, open_min=True)
     grid = [check_float("candidates", k, minimum=0.0, open_min=True) for k in candidates]
     if not grid:
         raise ClassicalError("candidates: expected at least one sharpness")
+    floor = check_float("min_score", min_score, minimum=0.0)
     if len(events) == 0:
-        return 4.0
+        return DEFAULT_SHARPNESS
     theta = np.mod(_edge_phase(events, f, check_float("phase", phase, minimum=-1e9)), TWO_PI)
     counts = np.bincount(np.minimum((theta * (_PHASE_BINS / TWO_PI)).astype(np.int64), _PHASE_BINS - 1),
                          minlength=_PHASE_BINS).astype(np.float64)
@@ -215,7 +225,8 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
     for k in grid:
         g = _kernel_weights(centres, k)
         scores.append(counts @ g / np.sqrt(counts.sum() * (counts @ (g * g))))
-    return float(grid[int(np.argmax(scores))])
+    best = int(np.argmax(scores))
+    return float(grid[best]) if scores[best] >= floor else DEFAULT_SHARPNESS
 
 
 def _check_sharpness(sharpness):

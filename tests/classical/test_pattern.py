@@ -79,6 +79,13 @@ def test_choose_sharpness_follows_the_phase_spread_and_the_clutter(jitter_us, no
     assert choose_sharpness(left, f, phase) in expected
     assert choose_sharpness(left, f, phase, candidates=[4.0]) == 4.0
     assert choose_sharpness(EventStream.empty(80, 40), f, phase) == 4.0
+    # events at random phases only (no dots): nothing to fit, the default stays
+    rng = np.random.default_rng(0)
+    n = 50_000
+    noise = EventStream.from_arrays(x=rng.integers(0, 80, n), y=rng.integers(0, 40, n),
+                                    t=np.sort(rng.integers(0, 300_000, n)), p=rng.integers(0, 2, n),
+                                    width=80, height=40)
+    assert choose_sharpness(noise, f, phase) == 4.0
     # matched to the events, the automatic kernel scores the dots at least as well as a fixed one
     auto, fixed = (pattern_image(left, 300_000, 100_000, f, phase=phase, sharpness=k) for k in ("auto", 4.0))
     dots = np.isfinite(gt)
