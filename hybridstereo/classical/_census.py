@@ -191,10 +191,10 @@ class CensusMatcher:
         self._codes = np.empty((2, h, w), np.uint64)  # left, right
         self._codes_l, self._codes_r = self._codes
         self._agg = np.empty((h, w, d), np.uint16)
-        self._cost = np.empty((h, w, d), np.uint8)
-        if self.settings.paths == 4:
+        if self.settings.paths == 4:  # costs are computed row by row inside the kernel
             self._paths = np.empty((2, 2, w, d + 3), np.uint16)
         else:
+            self._cost = np.empty((h, w, d), np.uint8)
             self._paths = np.empty((2, 3, w, d + 3), np.uint16)
             self._right_key = np.empty((1, h, w), np.uint32)
             self._best_d = np.empty((h, w), np.int16)
@@ -213,9 +213,8 @@ class CensusMatcher:
 
     def _sgm4(self, left, select: bool, disp, conf) -> None:
         s = self.settings
-        K.sgm4_kernel(self._codes_l, self._codes_r, left, *self._d_tag, s.n_bits, s.P1, self._p2, self._cost,
-                      self._agg, self._paths, select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits,
-                      disp, conf)
+        K.sgm4_kernel(self._codes_l, self._codes_r, left, *self._d_tag, s.n_bits, s.P1, self._p2, self._agg,
+                      self._paths, select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, disp, conf)
 
     def _sgm8(self, left) -> None:
         s = self.settings

@@ -543,12 +543,12 @@ def _tag_disparities(d_hi, d_lo):
 
 
 @nb.njit(cache=True)
-def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, state):
+def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
     """First half-sweep: rows top→middle (``part`` 0) or bottom→middle (1).
 
-    Each group of ``_ROWS`` rows gets its costs and both horizontal paths (the rows
-    advance together so that the independent recurrences overlap), then the vertical
-    path of this part; ``agg`` receives the sum of the three paths.
+    Each group of ``_ROWS`` rows gets its costs (into a small buffer that stays in cache) and both
+    horizontal paths (the rows advance together so that the independent recurrences overlap), then
+    the vertical path of this part; ``agg`` receives the sum of the three paths.
     """
     n_disp = _tag_disparities(d_hi, d_lo)  # a compile-time constant: see sgm4_kernel
     h, w = img.shape
@@ -558,6 +558,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, st
     y_first = 0 if part == 0 else h - 1
     rev = np.empty(w, np.uint64)
     hsum = np.empty((_ROWS, w, n_disp), np.uint16)
+    cost = np.empty((_ROWS, w, n_disp), np.uint8)
     prev = np.empty((_ROWS, n_disp + 3), np.uint16)
     cur = np.empty((_ROWS, n_disp + 3), np.uint16)
     vs = state[part]
@@ -568,7 +569,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, st
         rows = min(_ROWS, n_rows - i0)
         for r in range(rows):
             y = y_first + step * (i0 + r)
-            _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, cost[y])
+            _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, cost[r])
             _reset_path(prev[r], n_disp)
             _reset_path(cur[r], n_disp)
         for xs in range(w):
@@ -576,7 +577,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, st
             for r in range(rows):
                 y = np.uint64(y_first + step * (i0 + r))
                 p2 = p2_lut[0] if xs == 0 else _p2_at(img, y, x, y, np.uint64(xs - 1), p2_lut)
-                _vector_step_set(cost[y, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
+                _vector_step_set(cost[r, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
             prev, cur = cur, prev
         for r in range(rows):
             _reset_path(prev[r], n_disp)
@@ -589,18 +590,19 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, st
                 yp = np.uint64(y_first + step * (i - 1))
                 p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
                 p2_v = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                _vector_step_hv(cost[y, x], prev[r], cur[r], hsum[r, x], vs[i % 2, x], vs[1 - i % 2, x], agg[y, x], p1,
+                _vector_step_hv(cost[r, x], prev[r], cur[r], hsum[r, x], vs[i % 2, x], vs[1 - i % 2, x], agg[y, x], p1,
                                 p2, p2_v, d_hi, d_lo)
             prev, cur = cur, prev
 
 
 @nb.njit(cache=True)
-def _sgm4_second(part, cl, img, d_hi, d_lo, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
+def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
                  lr_max_diff, min_bits, disp, conf):
     """Second half-sweep: the vertical path of ``part`` goes on over the other half.
 
-    Row by row, each pixel's final costs (the three stored paths plus this one) are selected at once
-    (``select``), or are written back into ``agg``.
+    Row by row (its costs computed again: cheaper than storing an ``[H, W, D]`` volume), each pixel's
+    final costs (the three stored paths plus this one) are selected at once (``select``), or are
+    written back into ``agg``.
     """
     n_disp = _tag_disparities(d_hi, d_lo)  # a compile-time constant: see sgm4_kernel
     h, w = img.shape
@@ -610,6 +612,8 @@ def _sgm4_second(part, cl, img, d_hi, d_lo, p1, p2_lut, cost, agg, state, select
     step = 1 if part == 0 else -1
     y_first = 0 if part == 0 else h - 1
     fin = np.empty(n_disp, np.uint16)
+    rev = np.empty(w, np.uint64)
+    crow = np.empty((w, n_disp), np.uint8)
     # right view's running minimum cost and its d, stored reversed (index W - 1 - x_right) so that each
     # left pixel lowers a contiguous run; the last D entries catch the d > x that do not exist
     rcost = np.empty(w + n_disp, np.uint16)
@@ -621,7 +625,7 @@ def _sgm4_second(part, cl, img, d_hi, d_lo, p1, p2_lut, cost, agg, state, select
         y = y_first + step * i
         yu = np.uint64(y)
         yp = np.uint64(y - step)
-        crow = cost[y]
+        _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, crow)
         vp = vs[i % 2]
         vc = vs[1 - i % 2]
         if select:
@@ -656,12 +660,12 @@ def _sgm4_second(part, cl, img, d_hi, d_lo, p1, p2_lut, cost, agg, state, select
 
 
 @nb.njit(parallel=True, cache=True)
-def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
+def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
                 lr_max_diff, min_bits, disp, conf):
     """Costs, the 4-path SGM and (``select``) the selection, in two parallel regions of two parts.
 
     Part 0 sweeps down from the top row, part 1 up from the bottom row. First each
-    computes, for its half of the rows, the costs (into ``cost``, uint8 ``[H, W, D]``),
+    computes, for its half of the rows, the costs (row by row, never stored whole),
     both horizontal paths and its vertical path, and stores their sum in ``agg``
     (uint16 ``[H, W, D]``). Then each
     carries its vertical path on through the other half, where the sum of the first
@@ -680,9 +684,9 @@ def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, state, s
     with a new D compiles (seconds; cached on disk afterwards).
     """
     for part in nb.prange(2):
-        _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, cost, agg, state)
+        _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state)
     for part in nb.prange(2):
-        _sgm4_second(part, cl, img, d_hi, d_lo, p1, p2_lut, cost, agg, state, select, uniqueness, subpixel,
+        _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
                      lr_max_diff, min_bits, disp, conf)
 
 
