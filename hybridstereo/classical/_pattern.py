@@ -176,6 +176,7 @@ _PHASE_BINS = 256
 
 
 DEFAULT_SHARPNESS = 4.0
+_MIN_SIGMAS = 5.0  # significance a best score needs over events at random phases
 
 
 def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
@@ -189,8 +190,9 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
     one where they are spread in phase and little else fires (low light's slow photoreceptor:
     κ = 0.25). Where hardly any event is phase-locked (best score below ``min_score``; measured:
     0.02 on a far outdoor scene whose dots stay under the contrast threshold, 0.5–0.9 where dots are
-    seen) the choice would fit noise, and the default κ = 4 is kept: a sharp kernel lets less noise
-    through the evidence test. The pattern images of both cameras should use the same κ.
+    seen), or the score is not 5 standard deviations (``5/√N`` for N events at random phases) above
+    0 (a few noise events of a dark, static scene), the choice would fit noise, and the default
+    κ = 4 is kept: a sharp kernel lets less noise through the evidence test. The pattern images of both cameras should use the same κ.
 
     Parameters
     ----------
@@ -226,7 +228,9 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
         g = _kernel_weights(centres, k)
         scores.append(counts @ g / np.sqrt(counts.sum() * (counts @ (g * g))))
     best = int(np.argmax(scores))
-    return float(grid[best]) if scores[best] >= floor else DEFAULT_SHARPNESS
+    # for events at random phases a score is ~N(0, 1/N): ask for 5 sigma as well as the floor
+    trusted = scores[best] >= floor and scores[best] * np.sqrt(len(events)) >= _MIN_SIGMAS
+    return float(grid[best]) if trusted else DEFAULT_SHARPNESS
 
 
 def _check_sharpness(sharpness):

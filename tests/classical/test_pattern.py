@@ -86,6 +86,11 @@ def test_choose_sharpness_follows_the_phase_spread_and_the_clutter(jitter_us, no
                                     t=np.sort(rng.integers(0, 300_000, n)), p=rng.integers(0, 2, n),
                                     width=80, height=40)
     assert choose_sharpness(noise, f, phase) == 4.0
+    # a few noise events (a dark static scene) score ~N(0, 1/N) and often pass the 0.1 floor by chance
+    few = [EventStream.from_arrays(x=g.integers(0, 80, 60), y=g.integers(0, 40, 60),
+                                   t=np.sort(g.integers(0, 300_000, 60)), p=g.integers(0, 2, 60), width=80, height=40)
+           for g in (np.random.default_rng(seed) for seed in range(20))]
+    assert all(choose_sharpness(ev, f, phase) == 4.0 for ev in few)
     # matched to the events, the automatic kernel scores the dots at least as well as a fixed one
     auto, fixed = (pattern_image(left, 300_000, 100_000, f, phase=phase, sharpness=k) for k in ("auto", 4.0))
     dots = np.isfinite(gt)
