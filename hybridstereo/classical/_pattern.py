@@ -170,12 +170,10 @@ def _edge_phase(events: EventStream, f_hz: float, phase: float) -> np.ndarray:
     return _phase_of(events.t, f_hz) - phase - np.pi * (1 - events.p.astype(np.float64))
 
 
-#: Kernel concentrations :func:`choose_sharpness` picks from.
+#: Kernel concentrations :func:`choose_sharpness` picks from, and its answer where it cannot tell.
 SHARPNESS_GRID = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
-_PHASE_BINS = 256
-
-
 DEFAULT_SHARPNESS = 4.0
+_PHASE_BINS = 256
 _MIN_SIGMAS = 5.0  # significance a best score needs over events at random phases
 
 
@@ -192,7 +190,8 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
     0.02 on a far outdoor scene whose dots stay under the contrast threshold, 0.5–0.9 where dots are
     seen), or the score is not 5 standard deviations (``5/√N`` for N events at random phases) above
     0 (a few noise events of a dark, static scene), the choice would fit noise, and the default
-    κ = 4 is kept: a sharp kernel lets less noise through the evidence test. The pattern images of both cameras should use the same κ.
+    κ = 4 is kept: a sharp kernel lets less noise through the evidence test. The pattern images of
+    both cameras should use the same κ.
 
     Parameters
     ----------
@@ -208,8 +207,8 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
     Returns
     -------
     sharpness : float
-        The best candidate; :data:`DEFAULT_SHARPNESS` when ``events`` is empty or no score reaches
-        ``min_score``.
+        The best candidate; :data:`DEFAULT_SHARPNESS` when ``events`` is empty or the best score is
+        below ``min_score`` or under 5 standard deviations of random phases.
     """
     _check_stream("events", events)
     f = check_float("f_mod_hz", f_mod_hz, minimum=0.0, open_min=True)
