@@ -109,7 +109,7 @@ def fused_soft_argmin_x4(knots: torch.Tensor) -> tuple[torch.Tensor, torch.Tenso
     Returns disparity (pixels, ``0 … 4D' − 1``) and peak probability, float32 ``[B, H, W]``: what
     ``soft_argmin(upsample_cost(...))`` gives for the ``[4D', D']`` interpolation matrix, without
     building the ``[B, 4D', H, W]`` volume. CPU tensors, no autograd. Uses Numba with as many threads
-    as torch (``torch.get_num_threads()``).
+    as torch (``torch.get_num_threads()``). Pixels with a non-finite knot get NaN.
     """
     b, n, h, w = knots.shape
     x = knots.detach().float().permute(1, 0, 2, 3).reshape(n, b * h * w).contiguous().numpy()
@@ -121,4 +121,9 @@ def fused_soft_argmin_x4(knots: torch.Tensor) -> tuple[torch.Tensor, torch.Tenso
         _soft_argmin_x4(x, disparity, peak)
     finally:
         nb.set_num_threads(previous)
-    return (torch.from_numpy(disparity).reshape(b, h, w), torch.from_numpy(peak).reshape(b, h, w))
+    disparity, peak = torch.from_numpy(disparity).reshape(b, h, w), torch.from_numpy(peak).reshape(b, h, w)
+    if not bool(torch.isfinite(knots).all()):  # fastmath assumes finite inputs: NaN/inf pixels say so, as unfused
+        bad = ~torch.isfinite(knots).all(dim=1)
+        disparity[bad] = float("nan")
+        peak[bad] = float("nan")
+    return disparity, peak

@@ -50,6 +50,19 @@ def test_fused_head_is_finite_for_extreme_logits():
     assert torch.allclose(peak, torch.full_like(peak, 0.5), atol=1e-3)
 
 
+def test_fused_head_passes_non_finite_pixels_on_as_nan():
+    cost = torch.randn(1, 6, 8, 8, generator=torch.Generator().manual_seed(1))
+    knots = F.interpolate(cost, size=(32, 32), mode="bilinear", align_corners=False)
+    clean_d, _ = fused_soft_argmin_x4(knots)
+    knots[0, 2, 5, 7] = float("nan")
+    knots[0, 4, 9, 9] = float("inf")
+    disparity, peak = fused_soft_argmin_x4(knots)
+    bad = torch.zeros(1, 32, 32, dtype=torch.bool)
+    bad[0, 5, 7] = bad[0, 9, 9] = True
+    assert torch.isnan(disparity[bad]).all() and torch.isnan(peak[bad]).all()
+    assert torch.equal(disparity[~bad], clean_d[~bad])
+
+
 def test_network_inference_takes_the_fused_head_with_the_training_outputs():
     torch.manual_seed(0)
     model = ActiveEventNet(max_disp=48).eval()
