@@ -265,7 +265,9 @@ def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, col
                 with loaded as z:
                     loaded = {k: z[k] for k in z.files}
     except (ValueError, OSError, EOFError, KeyError, SyntaxError, NotImplementedError, RuntimeError, zipfile.BadZipFile,
-            zlib.error, tokenize.TokenError) as exc:  # numpy parses headers in Python; zip/zlib report damage
+            zlib.error, tokenize.TokenError) as exc:
+        # numpy parses .npy headers in Python (ValueError, SyntaxError, TokenError, EOFError); zipfile raises
+        # NotImplementedError for an unknown compression method and RuntimeError for an encrypted member
         raise RecordingError(f"{where(path)}not a readable .npy/.npz file (truncated or corrupted?): {exc}") from None
     if isinstance(loaded, np.ndarray):
         events, unit = _camera_events(_fields_of(loaded, path, columns), path, camera, t_unit)

@@ -1,5 +1,7 @@
 """Text/CSV and .npy/.npz: exact round trips, unit detection, column headers, typed errors."""
 
+import struct
+
 import numpy as np
 import pytest
 
@@ -113,3 +115,23 @@ def test_bad_npy(tmp_path, stream):
         open(tmp_path / "e.npz")
     with pytest.raises(RecordingError, match="t_unit"):
         write_text(tmp_path / "x.txt", stream, t_unit="h")
+
+
+@pytest.mark.parametrize("flag_offsets, value, reason", [
+    ((8, 10), 99, "compression method"),  # zipfile: NotImplementedError for an unknown compression method
+    ((6, 8), 1, "encrypted"),  # zipfile: RuntimeError for an encrypted member
+])
+def test_npz_members_zipfile_cannot_read(tmp_path, stream, flag_offsets, value, reason):
+    """The zip headers are fine but a member cannot be extracted: still a RecordingError naming the file."""
+    path = tmp_path / "odd.npz"
+    write_npz(path, {"events": stream})
+    data = bytearray(path.read_bytes())
+    local, central = flag_offsets  # the field's offset in the local and in the central directory headers
+    data[local:local + 2] = struct.pack("<H", value)
+    at = data.find(b"PK\x01\x02")
+    while at >= 0:
+        data[at + central:at + central + 2] = struct.pack("<H", value)
+        at = data.find(b"PK\x01\x02", at + 4)
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match=f"odd.npz.*not a readable.*{reason}"):
+        open(path)

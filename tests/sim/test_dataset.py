@@ -115,10 +115,13 @@ def test_real_stereo_pair_pattern_lands_consistently_in_both_views():
 
     assert corr(0) > 0.5 and corr(0) > max(corr(-3), corr(3)) + 0.2
     # the Middlebury pair's disparities lie in 7.2 … 59.9 px at its 741 px width: rendered at 160 px they
-    # must scale with the width (+1 px of rasterisation), so a pair rendered at the wrong scale fails
-    source_max_disp_px, source_width_px = 60.0, 741
-    assert 1.0 < np.nanmin(r.disparity)
-    assert np.nanmax(r.disparity) < source_max_disp_px * s.rig.width / source_width_px + 1
+    # must scale with the width (±1 px of rasterisation), so a pair rendered at the wrong scale fails
+    source_min_disp_px, source_max_disp_px, source_width_px = 7.2, 60.0, 741
+    scale = s.rig.width / source_width_px
+    print(f"disparity {np.nanmin(r.disparity):.2f} … {np.nanmax(r.disparity):.2f} px, "
+          f"expected {source_min_disp_px * scale:.2f} … {source_max_disp_px * scale:.2f}")
+    assert source_min_disp_px * scale - 0.5 < np.nanmin(r.disparity)
+    assert np.nanmax(r.disparity) < source_max_disp_px * scale + 1
 
 
 def test_dataset_puts_the_real_pair_in_test_only(tmp_path):
