@@ -28,17 +28,6 @@ from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, CostVolume
                                   export_onnx, fold_batchnorm, prepare_for_inference, to_channels_last)
 
 
-def median_ms(fn, *, repeats: int, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
-
-
 def interleaved_medians_ms(fns, *, repeats: int, warmup: int = 1) -> list[float]:
     """Median ms of each function, timed in ``repeats`` rounds that call every function once in turn,
     so a slow spell of a shared machine hits every row alike (block timing made ratios drift by ±20 %)."""
@@ -52,6 +41,11 @@ def interleaved_medians_ms(fns, *, repeats: int, warmup: int = 1) -> list[float]
             fn()
             out.append((time.perf_counter() - t0) * 1e3)
     return [statistics.median(t) for t in times]
+
+
+def median_ms(fn, *, repeats: int, warmup: int = 1) -> float:
+    """Median ms of ``fn`` over ``repeats`` back-to-back calls after ``warmup`` calls."""
+    return interleaved_medians_ms([fn], repeats=repeats, warmup=warmup)[0]
 
 
 def bf16(fn):

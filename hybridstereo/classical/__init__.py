@@ -26,6 +26,6 @@ from ._reconstruct import IntensityReconstructor, ReconstructionSettings, recons
 from ._sgm import SGBMSettings, from_opencv_disparity, sgm
 
 __all__ = ["CensusMatcher", "CensusSettings", "ClassicalError", "IntensityReconstructor", "ReconstructionSettings",
-           "SGBMSettings", "bins_as_uint8", "census_sgm", "choose_sharpness", "census_transform", "clock_offset_us", "estimate_modulation",
-           "from_opencv_disparity", "hamming_cost_volume", "lock_in", "pattern_evidence", "pattern_image", "pattern_sgm",
-           "reconstruct", "sgm", "sgm_on_reconstruction"]
+           "SGBMSettings", "bins_as_uint8", "census_sgm", "census_transform", "choose_sharpness", "clock_offset_us",
+           "estimate_modulation", "from_opencv_disparity", "hamming_cost_volume", "lock_in", "pattern_evidence",
+           "pattern_image", "pattern_sgm", "reconstruct", "sgm", "sgm_on_reconstruction"]

@@ -119,8 +119,8 @@ class Heads(nn.Module):
 
     def _fused(self, scores: torch.Tensor) -> bool:
         """True when the fused upsampling + soft-argmin applies: CPU inference, no tracer, D = 4·D'."""
-        return (self.fused_inference and scores.device.type == "cpu" and not torch.is_grad_enabled() and not torch.jit.is_tracing()
-                and self.max_disp == 4 * scores.shape[1])
+        return (self.fused_inference and scores.device.type == "cpu" and not torch.is_grad_enabled()
+                and not torch.jit.is_tracing() and self.max_disp == 4 * scores.shape[1])
 
     def stage(self, index: int, cost: torch.Tensor, size: tuple[int, int],
               prior: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
