@@ -82,8 +82,12 @@ class CensusSettings:
         Number of disparities D searched (0 … D - 1 px), 2–255.
     window, reference
         Census window and reference, see :func:`census_transform`.
-    paths : {4, 8}
-        SGM paths: horizontal and vertical (4) plus the diagonals (8; slower).
+    paths : {3, 4, 8}
+        SGM paths. 3: left→right, right→left and one vertical path from the nearer
+        image border (down over the top half of the rows, up over the bottom half);
+        one sweep with the selection fused in, nothing of size ``[H, W, D]`` stored
+        (fastest; the path set of OpenCV's SGBM_3WAY). 4: both horizontal and both
+        vertical paths (two sweeps). 8: plus the diagonals (slowest).
     P1, P2 : int
         Penalties (Hamming-bit units) for a ±1 px disparity change and for a larger
         jump between neighbours on a path. ``P2 <= 4000`` keeps the uint16 sum exact.
@@ -127,7 +131,7 @@ class CensusSettings:
         check_int("max_disp", self.max_disp, minimum=2, maximum=255)
         _window_shape(self.window)
         check_choice("reference", self.reference, ("mean", "center"))
-        check_choice("paths", self.paths, (4, 8))
+        check_choice("paths", self.paths, (3, 4, 8))
         check_int("P1", self.P1, minimum=0, maximum=1000)
         check_int("P2", self.P2, minimum=self.P1, maximum=4000)
         check_float("p2_gradient", self.p2_gradient, minimum=0.0)
@@ -190,8 +194,9 @@ class CensusMatcher:
         self._pair = np.empty((2, h, w), np.uint8)
         self._codes = np.empty((2, h, w), np.uint64)  # left, right
         self._codes_l, self._codes_r = self._codes
-        self._agg = np.empty((h, w, d), np.uint16)
-        if self.settings.paths == 4:  # costs are computed row by row inside the kernel
+        paths = self.settings.paths
+        self._agg = np.empty((h, w, d) if paths != 3 else (0, 0, 0), np.uint16)  # 3 paths: made by aggregate()
+        if paths in (3, 4):  # costs are computed row by row inside the kernels
             self._paths = np.empty((2, 2, w, d + 3), np.uint16)
         else:
             self._cost = np.empty((h, w, d), np.uint8)
@@ -216,6 +221,21 @@ class CensusMatcher:
         K.sgm4_kernel(self._codes_l, self._codes_r, left, *self._d_tag, s.n_bits, s.P1, self._p2, self._agg,
                       self._paths, select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, disp, conf)
 
+    def _sgm3(self, left, select: bool, disp, conf) -> None:
+        s = self.settings
+        K.sgm3_kernel(self._codes_l, self._codes_r, left, *self._d_tag, s.n_bits, s.P1, self._p2, self._paths,
+                      select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, self._agg, disp, conf)
+
+    def _match3(self, left, right, disp, conf) -> None:
+        s = self.settings
+        win_h, win_w = _window_shape(s.window)
+        self._pair[0] = left
+        self._pair[1] = right
+        K.match3_kernel(self._pair, win_h, win_w, s.reference == "mean", self._codes, *self._d_tag, s.n_bits, s.P1,
+                        self._p2, self._paths, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits,
+                        s.speckle_window, np.float32(s.speckle_range), self._labels, self._pending, self._members,
+                        disp, conf)
+
     def _sgm8(self, left) -> None:
         s = self.settings
         K.horizontal_pass_kernel(self._codes_l, self._codes_r, left, s.max_disp, s.n_bits, s.P1, self._p2,
@@ -233,8 +253,12 @@ class CensusMatcher:
         left, right = self._check_pair(left, right)
         self._buffers(left.shape)
         self._census(left, right)
-        if self.settings.paths == 4:
-            empty = np.empty((0, 0), np.float32)
+        empty = np.empty((0, 0), np.float32)
+        if self.settings.paths == 3:
+            if self._agg.shape != left.shape + (self.settings.max_disp,):
+                self._agg = np.empty(left.shape + (self.settings.max_disp,), np.uint16)
+            self._sgm3(left, False, empty, empty)
+        elif self.settings.paths == 4:
             self._sgm4(left, False, empty, empty)
         else:
             self._sgm8(left)
@@ -274,10 +298,13 @@ class CensusMatcher:
         s = self.settings
         left, right = self._check_pair(left, right)
         self._buffers(left.shape)
-        self._census(left, right)
         h, w = left.shape
         disp = np.empty((h, w), np.float32)
         conf = np.empty((h, w), np.float32)
+        if s.paths == 3:  # census, one SGM sweep with the selection and checks, speckle: one parallel region
+            self._match3(left, right, disp, conf)
+            return (disp, conf) if return_confidence else disp
+        self._census(left, right)
         if s.paths == 4:  # selection, left-right and texture checks fused with the last sweep
             self._sgm4(left, True, disp, conf)
         else:

@@ -197,18 +197,56 @@ def _vector_step_hv(typingctx, cost, prev_h, cur_h, hsum, prev_v, cur_v, agg, p1
     return sig, codegen
 
 
-@intrinsic
-def _vector_step_select(typingctx, cost, prev, cur, src, fin, rcost, rdisp, p1, p2, xs, d_hi, d_lo):
-    """Last path step of pixel x = ``xs`` with the vector part of its selection, in LLVM IR.
+def _select_ir(lanes, f, x):
+    """Vector part of a pixel's selection on its final costs ``f`` (see :func:`_vector_select`)."""
+    b = lanes.b
+    n = sum(k for _, k in lanes.chunks)
+    d = lanes.const(range(n))
+    rc = lanes.load("rcost")
+    lanes.store(lanes.where(lanes.cmp("<", f, rc), d, lanes.load("rdisp")), "rdisp")
+    lanes.store(lanes.umin(rc, f), "rcost")
+    none = lanes.splat(ir.Constant(lanes.u16, 0xFFFF))
+    fv = lanes.where(lanes.cmp("<=", d, lanes.splat(x)), f, none)  # d <= x exists
+    best = lanes.min_all(fv)
+    bd = lanes.min_all(lanes.where(lanes.cmp("==", fv, lanes.splat(best)), d, none))
+    one = ir.Constant(lanes.u16, 1)
+    lo = b.select(b.icmp_unsigned(">", bd, ir.Constant(lanes.u16, 0)), b.sub(bd, one), ir.Constant(lanes.u16, 0))
+    span = b.sub(b.add(bd, one), lo)  # d in [lo, bd + 1] is left out
+    near = lanes.cmp("<=", lanes.sub(d, lanes.splat(lo)), lanes.splat(span))
+    second = lanes.min_all(lanes.where(near, none, fv))
+    return best, bd, second
 
-    Like the "sum" vector step into ``fin`` (``fin[d] = src[d]`` + new path cost);
-    lowers the right view's running minimum ``rcost[d]`` (setting ``rdisp[d] = d``
+
+_SELECT_RESULT = types.UniTuple(types.uint16, 3)
+
+
+@intrinsic
+def _vector_select(typingctx, fin, rcost, rdisp, xs, d_hi, d_lo):
+    """Vector part of the selection of pixel x = ``xs`` from its final costs ``fin[D]``, in LLVM IR.
+
+    Lowers the right view's running minimum ``rcost[d]`` (setting ``rdisp[d] = d``
     where it drops, so ties keep the d seen first) for the right pixel x - d; and
     returns, over the disparities d <= x that exist (``xs`` is x capped at D), (best
     cost, the smallest d of that cost, the best cost outside that d ± 1; 0xFFFF when
     there is none), all uint16.
     """
-    ret = types.UniTuple(types.uint16, 3)
+
+    def codegen(context, builder, sig, args):
+        n = _tag_count(sig.args[-2], sig.args[-1])
+        lanes = _Lanes(context, builder, sig, args, ("fin", "rcost", "rdisp"), n)
+        x = context.cast(builder, args[3], sig.args[3], types.uint16)
+        return context.make_tuple(builder, _SELECT_RESULT, list(_select_ir(lanes, lanes.load("fin"), x)))
+
+    return _SELECT_RESULT(fin, rcost, rdisp, xs, d_hi, d_lo), codegen
+
+
+@intrinsic
+def _vector_step_select(typingctx, cost, prev, cur, src, fin, rcost, rdisp, p1, p2, xs, d_hi, d_lo):
+    """Last path step of pixel x = ``xs`` with the vector part of its selection, in LLVM IR.
+
+    Like the "sum" vector step into ``fin`` (``fin[d] = src[d]`` + new path cost),
+    then :func:`_vector_select` on ``fin`` (without reloading it); same results.
+    """
 
     def codegen(context, builder, sig, args):
         n = _tag_count(sig.args[-2], sig.args[-1])
@@ -218,60 +256,48 @@ def _vector_step_select(typingctx, cost, prev, cur, src, fin, rcost, rdisp, p1, 
         lanes.store_scalar(lanes.min_all(v), "cur", n + 2)
         f = lanes.add(lanes.load("src"), v)
         lanes.store(f, "fin")
-        d = lanes.const(range(n))
-        rc = lanes.load("rcost")
-        lanes.store(lanes.where(lanes.cmp("<", f, rc), d, lanes.load("rdisp")), "rdisp")
-        lanes.store(lanes.umin(rc, f), "rcost")
-        none = lanes.splat(ir.Constant(lanes.u16, 0xFFFF))
-        fv = lanes.where(lanes.cmp("<=", d, lanes.splat(x)), f, none)  # d <= x exists
-        best = lanes.min_all(fv)
-        bd = lanes.min_all(lanes.where(lanes.cmp("==", fv, lanes.splat(best)), d, none))
-        one = ir.Constant(lanes.u16, 1)
-        lo = builder.select(builder.icmp_unsigned(">", bd, ir.Constant(lanes.u16, 0)), builder.sub(bd, one),
-                            ir.Constant(lanes.u16, 0))
-        span = builder.sub(builder.add(bd, one), lo)  # d in [lo, bd + 1] is left out
-        near = lanes.cmp("<=", lanes.sub(d, lanes.splat(lo)), lanes.splat(span))
-        second = lanes.min_all(lanes.where(near, none, fv))
-        return context.make_tuple(builder, ret, [best, bd, second])
+        return context.make_tuple(builder, _SELECT_RESULT, list(_select_ir(lanes, f, x)))
 
-    sig = ret(cost, prev, cur, src, fin, rcost, rdisp, p1, p2, xs, d_hi, d_lo)
-    return sig, codegen
+    return _SELECT_RESULT(cost, prev, cur, src, fin, rcost, rdisp, p1, p2, xs, d_hi, d_lo), codegen
 
 
 # ----------------------------------------------------------------------------- census
-@nb.njit(parallel=True, cache=True)
-def census_kernel(imgs, win_h, win_w, use_mean, out):
-    """Census codes of uint8 images ``imgs[N, H, W]`` into ``out[N, H, W]`` (replicated border).
+@nb.njit(cache=True)
+def _census_rows(img, y_lo, y_hi, win_h, win_w, use_mean, out):
+    """Census codes of rows ``[y_lo, y_hi)`` of a uint8 image ``img[H, W]`` into ``out[H, W]`` (replicated border).
 
     Bit k (row-major over the window, centre skipped) is 1 when the neighbour is
     brighter than the reference: the centre pixel (``use_mean=False``) or the window
     mean (``use_mean=True``, compared as ``n·I > sum`` in integers). The window has at
     most 65 pixels (a 64-bit code), so ``n·I`` and the sum fit int16 and the codes
     are built as four uint16 planes of 16 bits (16 lanes per AVX2 vector instead of 4).
-    The rows of all images run in one parallel loop (one loop pads them first).
     """
-    n_img, h, w = imgs.shape
+    h, w = img.shape
     ry = win_h // 2
     rx = win_w // 2
     n = win_h * win_w
     n_bits = n - 1
     wp = w + 2 * rx
-    hp = h + 2 * ry
-    pad = np.empty((n_img, hp, wp), np.int16)
-    for task in nb.prange(n_img * hp):
-        src = imgs[task // hp, min(max(task % hp - ry, 0), h - 1)]
-        row = pad[task // hp, task % hp]
-        for xp in range(wp):
-            row[xp] = np.int16(src[min(max(xp - rx, 0), w - 1)])
+    n_pad = y_hi - y_lo + 2 * ry
+    pad = np.empty((n_pad, wp), np.int16)  # the rows needed, border replicated
+    for i in range(n_pad):
+        src = img[min(max(y_lo - ry + i, 0), h - 1)]
+        row = pad[i]
+        for xp in range(rx):
+            row[xp] = np.int16(src[0])
+            row[w + rx + xp] = np.int16(src[w - 1])
+        for x in range(w):
+            row[x + rx] = np.int16(src[x])
     scale = np.int16(n if use_mean else 1)
-    for task in nb.prange(n_img * h):
-        y = task % h
-        rows = pad[task // h, y:y + win_h]
-        ref = np.empty(w, np.int16)
-        planes = np.zeros((4, w), np.uint16)  # plane j holds code bits 16 j … 16 j + 15
-        scaled = np.empty(wp, np.int16)
+    ref = np.empty(w, np.int16)
+    planes = np.empty((4, w), np.uint16)  # plane j holds code bits 16 j … 16 j + 15
+    scaled = np.empty(wp, np.int16)
+    col = np.empty(wp, np.int16)
+    for y in range(y_lo, y_hi):
+        rows = pad[y - y_lo:y - y_lo + win_h]
+        planes[:, :] = 0
         if use_mean:
-            col = np.zeros(wp, np.int16)
+            col[:] = 0
             for dy in range(win_h):
                 src = rows[dy]
                 for xp in range(wp):
@@ -298,10 +324,24 @@ def census_kernel(imgs, win_h, win_w, use_mean, out):
                 for x in range(w):
                     bit = np.uint16(1) if scaled[x + dx] > ref[x] else np.uint16(0)
                     plane[x] = np.uint16(np.uint16(plane[x] << np.uint16(1)) | bit)
-        codes = out[task // h, y]
+        codes = out[y]
         for x in range(w):
             codes[x] = ((np.uint64(planes[3, x]) << np.uint64(48)) | (np.uint64(planes[2, x]) << np.uint64(32))
                         | (np.uint64(planes[1, x]) << np.uint64(16)) | np.uint64(planes[0, x]))
+
+
+@nb.njit(parallel=True, cache=True)
+def census_kernel(imgs, win_h, win_w, use_mean, out):
+    """Census codes of uint8 images ``imgs[N, H, W]`` into ``out[N, H, W]``; see :func:`_census_rows`.
+
+    The top and bottom halves of every image run in one parallel loop.
+    """
+    n_img, h, _ = imgs.shape
+    half = (h + 1) // 2
+    for task in nb.prange(2 * n_img):
+        i = task // 2
+        y_lo = 0 if task % 2 == 0 else half
+        _census_rows(imgs[i], y_lo, half if task % 2 == 0 else h, win_h, win_w, use_mean, out[i])
 
 
 @nb.njit(cache=True, inline="always")
@@ -542,6 +582,47 @@ def _tag_disparities(d_hi, d_lo):
     return (len(d_hi) - 1) * 16 + len(d_lo) - 1
 
 
+@nb.njit(cache=True, inline="always")
+def _row_checks(codes, best_d, rdisp, lr_max_diff, min_bits, drow, crow_conf):
+    """Left-right check (the right view's minima of the row are final) and texture check of one row.
+
+    ``best_d[W]`` are the row's winners (-1: rejected), ``rdisp`` the right view's winners stored
+    reversed (see :func:`_sgm4_second`); failing pixels get NaN disparity and 0 confidence.
+    """
+    w = codes.shape[0]
+    for xs in range(w):
+        bd = best_d[xs]
+        flat = _popcount64(codes[xs]) < np.uint64(min_bits)
+        right_d = np.int64(rdisp[w - 1 - (xs - max(bd, 0))])
+        lr_bad = (bd >= 0) & (lr_max_diff >= 0) & (abs(right_d - bd) > lr_max_diff)
+        bad = flat | lr_bad  # branch-free: which pixels fail is data-dependent
+        drow[xs] = np.float32(np.nan) if bad else drow[xs]
+        crow_conf[xs] = np.float32(0.0) if bad else crow_conf[xs]
+
+
+@nb.njit(cache=True, inline="always")
+def _select_row(fins, codes, d_hi, d_lo, rcost, rdisp, best_d, uniqueness, subpixel, lr_max_diff, min_bits,
+                drow, crow_conf):
+    """Selection of one row from its final costs ``fins[W, D]`` (uint16) into ``drow``/``crow_conf``.
+
+    The same results as the selection fused into :func:`_sgm4_second`; ``rcost``/``rdisp``
+    are uint16 ``[W + D]`` and ``best_d`` int64 ``[W]`` scratch.
+    """
+    n_disp = _tag_disparities(d_hi, d_lo)
+    w = fins.shape[0]
+    rcost[:] = np.uint16(0xFFFF)
+    for xs in range(w):
+        fin = fins[np.uint64(xs)]
+        base = w - 1 - xs
+        best, bd16, second = _vector_select(fin, rcost[base:base + n_disp], rdisp[base:base + n_disp],
+                                            min(xs, n_disp), d_hi, d_lo)
+        bd, value, margin = _refine_tail(fin, best, bd16, second, xs, n_disp, uniqueness, subpixel)
+        best_d[xs] = bd
+        drow[xs] = value
+        crow_conf[xs] = margin
+    _row_checks(codes, best_d, rdisp, lr_max_diff, min_bits, drow, crow_conf)
+
+
 @nb.njit(cache=True)
 def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
     """First half-sweep: rows top→middle (``part`` 0) or bottom→middle (1).
@@ -643,15 +724,7 @@ def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, 
                 best_d[xs] = bd
                 drow[xs] = value
                 crow_conf[xs] = margin
-            codes = cl[y]
-            for xs in range(w):  # left-right check (the right view's minima are final now), texture check
-                bd = best_d[xs]
-                flat = _popcount64(codes[xs]) < np.uint64(min_bits)
-                right_d = np.int64(rdisp[w - 1 - (xs - max(bd, 0))])
-                lr_bad = (bd >= 0) & (lr_max_diff >= 0) & (abs(right_d - bd) > lr_max_diff)
-                bad = flat | lr_bad  # branch-free: which pixels fail is data-dependent
-                drow[xs] = np.float32(np.nan) if bad else drow[xs]
-                crow_conf[xs] = np.float32(0.0) if bad else crow_conf[xs]
+            _row_checks(cl[y], best_d, rdisp, lr_max_diff, min_bits, drow, crow_conf)
         else:
             for xs in range(w):
                 x = np.uint64(xs)
@@ -688,6 +761,118 @@ def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select,
     for part in nb.prange(2):
         _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
                      lr_max_diff, min_bits, disp, conf)
+
+
+@nb.njit(cache=True)
+def _sgm3_part(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, select, uniqueness, subpixel,
+               lr_max_diff, min_bits, agg, disp, conf):
+    """3-path SGM of the top half of the rows (``part`` 0, vertical path downwards) or the bottom half (1, upwards).
+
+    Each group of ``_ROWS`` rows gets its costs, both horizontal paths (the rows advance together) and
+    the vertical path, summed in a small row buffer that stays in cache; each row is then selected
+    (``select``) or copied into ``agg``. Nothing of size ``[H, W, D]`` is touched.
+    """
+    n_disp = _tag_disparities(d_hi, d_lo)  # a compile-time constant: see sgm4_kernel
+    h, w = img.shape
+    half = (h + 1) // 2
+    n_rows = half if part == 0 else h - half
+    step = 1 if part == 0 else -1
+    y_first = 0 if part == 0 else h - 1
+    rev = np.empty(w, np.uint64)
+    fins = np.empty((_ROWS, w, n_disp), np.uint16)
+    cost = np.empty((_ROWS, w, n_disp), np.uint8)
+    prev = np.empty((_ROWS, n_disp + 3), np.uint16)
+    cur = np.empty((_ROWS, n_disp + 3), np.uint16)
+    rcost = np.empty(w + n_disp, np.uint16)
+    rdisp = np.empty(w + n_disp, np.uint16)
+    best_d = np.empty(w, np.int64)
+    vs = state[part]
+    for x in range(w):
+        _reset_path(vs[0, x], n_disp)
+        _reset_path(vs[1, x], n_disp)
+    for i0 in range(0, n_rows, _ROWS):
+        rows = min(_ROWS, n_rows - i0)
+        for r in range(rows):
+            y = y_first + step * (i0 + r)
+            _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, cost[r])
+            _reset_path(prev[r], n_disp)
+            _reset_path(cur[r], n_disp)
+        for xs in range(w):
+            x = np.uint64(xs)
+            for r in range(rows):
+                y = np.uint64(y_first + step * (i0 + r))
+                p2 = p2_lut[0] if xs == 0 else _p2_at(img, y, x, y, np.uint64(xs - 1), p2_lut)
+                _vector_step_set(cost[r, x], prev[r], cur[r], fins[r, x], p1, p2, d_hi, d_lo)
+            prev, cur = cur, prev
+        for r in range(rows):
+            _reset_path(prev[r], n_disp)
+        for j in range(w):  # right→left, and the vertical path of each row (row r reads what r - 1 wrote)
+            xs = w - 1 - j
+            x = np.uint64(xs)
+            for r in range(rows):
+                i = i0 + r
+                y = np.uint64(y_first + step * i)
+                yp = np.uint64(y_first + step * (i - 1))
+                p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
+                p2_v = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
+                _vector_step_hv(cost[r, x], prev[r], cur[r], fins[r, x], vs[i % 2, x], vs[1 - i % 2, x], fins[r, x],
+                                p1, p2, p2_v, d_hi, d_lo)
+            prev, cur = cur, prev
+        for r in range(rows):
+            y = y_first + step * (i0 + r)
+            if select:
+                _select_row(fins[r], cl[y], d_hi, d_lo, rcost, rdisp, best_d, uniqueness, subpixel, lr_max_diff,
+                            min_bits, disp[y], conf[y])
+            else:
+                agg[y] = fins[r]
+
+
+@nb.njit(parallel=True, cache=True)
+def sgm3_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, select, uniqueness, subpixel, lr_max_diff,
+                min_bits, agg, disp, conf):
+    """Costs, the 3-path SGM and (``select``) the selection in one sweep, two parallel parts.
+
+    The paths are left→right, right→left and the vertical path from the nearer image
+    border: downwards over the top half of the rows (part 0), upwards over the bottom
+    half (part 1), so the two parts are independent and equal (no stripe seams to
+    warm up, the same result on any number of threads). Arguments as
+    :func:`sgm4_kernel`; ``agg`` (uint16 ``[H, W, D]``) receives the summed costs only
+    without ``select``.
+    """
+    for part in nb.prange(2):
+        _sgm3_part(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, select, uniqueness, subpixel,
+                   lr_max_diff, min_bits, agg, disp, conf)
+
+
+@nb.njit(parallel=True, cache=True)
+def match3_kernel(pair, win_h, win_w, use_mean, codes, d_hi, d_lo, n_bits, p1, p2_lut, state, uniqueness, subpixel,
+                  lr_max_diff, min_bits, speckle_window, speckle_range, labels, pending, members, disp, conf):
+    """The whole 3-path census matcher of one uint8 pair ``pair[2, H, W]`` in one parallel region.
+
+    Each of the two parts (the top ``(H + 1) // 2`` rows and the rest) makes the
+    census codes of its rows (``codes[2, H, W]``: left, right), runs
+    :func:`_sgm3_part` with the selection and the speckle flood fill of its rows:
+    nothing in one part reads what the other writes, so they run without a barrier
+    (on a shared machine every parallel region is a chance to wait for a descheduled
+    thread). The regions that meet at the seam are joined afterwards.
+    ``speckle_window`` 0 disables the filter; other arguments as :func:`sgm3_kernel`,
+    :func:`census_kernel` and :func:`speckle_kernel`.
+    """
+    h, w = pair.shape[1], pair.shape[2]
+    half = (h + 1) // 2
+    scratch = _speckle_scratch(w)
+    no_agg = np.empty((0, 0, 0), np.uint16)
+    for part in nb.prange(2):
+        y_lo = 0 if part == 0 else half
+        y_hi = half if part == 0 else h
+        _census_rows(pair[0], y_lo, y_hi, win_h, win_w, use_mean, codes[0])
+        _census_rows(pair[1], y_lo, y_hi, win_h, win_w, use_mean, codes[1])
+        _sgm3_part(part, codes[0], codes[1], pair[0], d_hi, d_lo, n_bits, p1, p2_lut, state, True, uniqueness,
+                   subpixel, lr_max_diff, min_bits, no_agg, disp, conf)
+        if speckle_window > 0:
+            _speckle_part(part, half, disp, conf, speckle_window, speckle_range, labels, pending, members, scratch)
+    if speckle_window > 0:
+        _speckle_join(half, disp, conf, speckle_window, speckle_range, members, scratch)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -833,32 +1018,34 @@ def _root(parent, i):
     return i
 
 
-@nb.njit(parallel=True, cache=True)
-def speckle_kernel(disp, conf, max_size, max_diff, labels, pending, members):
-    """Set to NaN (and ``conf`` to 0) the 4-connected regions (|Δd| ≤ ``max_diff``) smaller than ``max_size``.
+@nb.njit(cache=True)
+def _speckle_scratch(w):
+    """Seam bookkeeping of :func:`_speckle_part`: (seam_node ``[2, W]``, node_size ``[2 W]``, kept ``[2, W, 3]``,
+    counts ``[2, 2]``)."""
+    return (np.full((2, w), -1, np.int64), np.zeros(2 * w, np.int64), np.empty((2, w, 3), np.int64),
+            np.zeros((2, 2), np.int64))
 
-    The top and bottom halves are filled in parallel; the regions that meet at the
-    seam between them are then joined (union-find over the seam pixels) and removed
-    when their joined size is too small. ``labels`` (int32 ``[H, W]``), ``pending`` and
-    ``members`` (int32 ``[2, H·W]``, one row per half) are scratch buffers. Returns the
-    number of pixels removed.
-    """
+
+@nb.njit(cache=True)
+def _speckle_part(part, mid, disp, conf, max_size, max_diff, labels, pending, members, scratch):
+    """Flood fill of the top rows ``[0, mid)`` (``part`` 0) or the bottom rows ``[mid, H)`` (1)."""
     h, w = disp.shape
-    mid = h // 2  # halves [0, mid) and [mid, h); mid = 0 leaves one part
-    labels[:, :] = 0
-    seam_node = np.full((2, w), -1, np.int64)
-    node_size = np.zeros(2 * w, np.int64)
-    kept = np.empty((2, w, 3), np.int64)
-    counts = np.zeros((2, 2), np.int64)  # (removed, regions listed) per half
-    for part in nb.prange(2):
-        y_lo = 0 if part == 0 else mid
-        y_hi = mid if part == 0 else h
-        seam_y = mid - 1 if part == 0 else mid
-        removed, n_kept = _speckle_half(disp, conf, y_lo, y_hi, seam_y, max_size, max_diff, labels, pending[part],
-                                        members[part], seam_node[part], node_size[part * w:(part + 1) * w],
-                                        kept[part])
-        counts[part, 0] = removed
-        counts[part, 1] = n_kept
+    seam_node, node_size, kept, counts = scratch
+    y_lo = 0 if part == 0 else mid
+    y_hi = mid if part == 0 else h
+    labels[y_lo:y_hi] = 0
+    removed, n_kept = _speckle_half(disp, conf, y_lo, y_hi, mid - 1 if part == 0 else mid, max_size, max_diff,
+                                    labels, pending[part], members[part], seam_node[part],
+                                    node_size[part * w:(part + 1) * w], kept[part])
+    counts[part, 0] = removed
+    counts[part, 1] = n_kept
+
+
+@nb.njit(cache=True)
+def _speckle_join(mid, disp, conf, max_size, max_diff, members, scratch):
+    """Join the regions of both parts that meet at the seam, remove the small ones; returns pixels removed."""
+    w = disp.shape[1]
+    seam_node, node_size, kept, counts = scratch
     removed = counts[0, 0] + counts[1, 0]
     parent = np.arange(2 * w)
     for x in range(w):  # nodes of one region on one side are joined already; join across the seam
@@ -881,6 +1068,24 @@ def speckle_kernel(disp, conf, max_size, max_diff, labels, pending, members):
                     disp[y, idx - y * w] = np.nan
                     conf[y, idx - y * w] = 0.0
     return removed
+
+
+@nb.njit(parallel=True, cache=True)
+def speckle_kernel(disp, conf, max_size, max_diff, labels, pending, members):
+    """Set to NaN (and ``conf`` to 0) the 4-connected regions (|Δd| ≤ ``max_diff``) smaller than ``max_size``.
+
+    The top ``(H + 1) // 2`` rows and the rest are filled in parallel; the regions
+    that meet at the seam between them are then joined (union-find over the seam
+    pixels) and removed when their joined size is too small. ``labels`` (int32
+    ``[H, W]``), ``pending`` and ``members`` (int32 ``[2, H·W]``, one row per part) are
+    scratch buffers. Returns the number of pixels removed.
+    """
+    h, w = disp.shape
+    mid = (h + 1) // 2
+    scratch = _speckle_scratch(w)
+    for part in nb.prange(2):
+        _speckle_part(part, mid, disp, conf, max_size, max_diff, labels, pending, members, scratch)
+    return _speckle_join(mid, disp, conf, max_size, max_diff, members, scratch)
 
 
 # ----------------------------------------------------------------------------- reconstruction

@@ -56,12 +56,27 @@ def _path(cost: np.ndarray, p1: int, p2: np.ndarray) -> np.ndarray:
 
 def aggregate_reference(cost: np.ndarray, img: np.ndarray, p1: int, p2_lut: np.ndarray,
                         n_paths: int) -> np.ndarray:
-    """Sum over 4 (horizontal, vertical) or 8 (plus diagonal) SGM paths, ``[H, W, D]`` int64."""
+    """Sum over 3, 4 (horizontal, vertical) or 8 (plus diagonal) SGM paths, ``[H, W, D]`` int64.
+
+    With 3 paths the vertical path comes from the nearer border: the top ``(H + 1) // 2``
+    rows and the rest are two separate images, one swept down, one up.
+    """
     h, w, n_disp = cost.shape
     img = np.asarray(img).astype(np.int64)
+    if n_paths == 3:
+        half = (h + 1) // 2
+        top = _aggregate_lines(cost[:half], img[:half], p1, p2_lut, [(0, 1), (0, -1), (1, 0)])
+        bottom = _aggregate_lines(cost[half:], img[half:], p1, p2_lut, [(0, 1), (0, -1), (-1, 0)])
+        return np.concatenate([top, bottom])
     directions = [(0, 1), (0, -1), (1, 0), (-1, 0)]
     if n_paths == 8:
         directions += [(1, 1), (1, -1), (-1, 1), (-1, -1)]
+    return _aggregate_lines(cost, img, p1, p2_lut, directions)
+
+
+def _aggregate_lines(cost: np.ndarray, img: np.ndarray, p1: int, p2_lut: np.ndarray, directions) -> np.ndarray:
+    """Sum of the SGM paths along ``directions`` (dy, dx) over every line of each, ``[H, W, D]`` int64."""
+    h, w, n_disp = cost.shape
     total = np.zeros((h, w, n_disp), dtype=np.int64)
     for dy, dx in directions:
         # walk every line of this direction from its start pixel

@@ -39,7 +39,7 @@ def test_cost_volume_matches_reference(rng):
 _EIGHT_PATHS_SLOW = pytest.param(8, marks=pytest.mark.slow)  # 8-path kernels: ~1 min of cold Numba compile
 
 
-@pytest.mark.parametrize("paths", [4, _EIGHT_PATHS_SLOW])
+@pytest.mark.parametrize("paths", [3, 4, _EIGHT_PATHS_SLOW])
 @pytest.mark.parametrize("p2_gradient", [0.0, 8.0])
 def test_aggregation_matches_reference(rng, paths, p2_gradient):
     s = CensusSettings(max_disp=9, window="5x5", paths=paths, P1=3, P2=40, p2_gradient=p2_gradient)
@@ -73,7 +73,7 @@ def test_selection_matches_reference(rng, lr):
     assert np.isfinite(disp).any() and np.isnan(disp).any()
 
 
-@pytest.mark.parametrize("paths", [4, _EIGHT_PATHS_SLOW])
+@pytest.mark.parametrize("paths", [3, 4, _EIGHT_PATHS_SLOW])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_full_matcher_matches_reference_pipeline(rng, paths, threads):
     import numba
@@ -201,12 +201,13 @@ def test_time_surface_and_binary_bins(slanted_pair, representation):
     assert np.abs(d[ok] - truth[ok]).mean() < 0.5
 
 
+@pytest.mark.parametrize("paths", [3, 4])
 @pytest.mark.parametrize("max_disp, p2_gradient", [(20, 0.0), (32, 6.0)])
-def test_four_path_matcher_matches_reference_for_other_d(rng, max_disp, p2_gradient):
-    # the 4-path kernel is compiled per D (unrolled d loops): check D with and without a remainder of 16,
-    # constant P2 (one-entry table) and the edge-aware table, texture check on
-    s = CensusSettings(max_disp=max_disp, window="5x5", P1=3, P2=30, p2_gradient=p2_gradient, uniqueness=0.1,
-                       lr_max_diff=0, speckle_window=0, min_texture_bits=3)
+def test_matcher_matches_reference_for_other_d(rng, paths, max_disp, p2_gradient):
+    # the 3- and 4-path kernels are compiled per D (unrolled d loops): check D with and without a remainder
+    # of 16, constant P2 (one-entry table) and the edge-aware table, texture check on
+    s = CensusSettings(max_disp=max_disp, window="5x5", paths=paths, P1=3, P2=30, p2_gradient=p2_gradient,
+                       uniqueness=0.1, lr_max_diff=0, speckle_window=0, min_texture_bits=3)
     left = _texture(rng, (9, 2 * max_disp + 7))
     right = np.roll(left, -5, axis=1)
     right[:, -5:] = _texture(rng, (9, 5))
@@ -214,7 +215,7 @@ def test_four_path_matcher_matches_reference_for_other_d(rng, max_disp, p2_gradi
     d, c = CensusMatcher(s).compute(left, right, return_confidence=True)
     cl = ref.census_reference(left, 5, 5, True)
     cost = ref.cost_volume_reference(cl, ref.census_reference(right, 5, 5, True), max_disp, s.n_bits)
-    agg = ref.aggregate_reference(cost, left, 3, s.p2_table(), 4)
+    agg = ref.aggregate_reference(cost, left, 3, s.p2_table(), paths)
     d_ref, c_ref = ref.select_reference(agg, max_disp, 0.1, 0, True)
     flat = np.bitwise_count(cl) < 3
     d_ref[flat] = np.nan
@@ -223,3 +224,33 @@ def test_four_path_matcher_matches_reference_for_other_d(rng, max_disp, p2_gradi
     np.testing.assert_allclose(d, d_ref, atol=1e-5)
     np.testing.assert_allclose(c, c_ref, atol=1e-6)
     assert np.isfinite(d).mean() > 0.3 and np.isnan(d).any()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("height", [23, 24])  # odd: the two parts differ by a row
+def test_fused_three_path_matcher_with_speckle_matches_reference(rng, threads, height):
+    # census, SGM, selection and speckle run in one parallel region: compare with the reference chain
+    import numba
+
+    s = CensusSettings(max_disp=10, window="7x7", paths=3, P1=4, P2=40, uniqueness=0.05, lr_max_diff=1,
+                       speckle_window=12, speckle_range=0.05, min_texture_bits=2)
+    left = _texture(rng, (height, 37), levels=4)  # few levels: flat windows, ties and small regions
+    right = np.roll(left, -2, axis=1)
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        d, c = CensusMatcher(s).compute(left, right, return_confidence=True)
+    finally:
+        numba.set_num_threads(old)
+    cl = ref.census_reference(left, 7, 7, True)
+    cost = ref.cost_volume_reference(cl, ref.census_reference(right, 7, 7, True), 10, s.n_bits)
+    d_ref, c_ref = ref.select_reference(ref.aggregate_reference(cost, left, 4, s.p2_table(), 3), 10, 0.05, 1, True)
+    flat = np.bitwise_count(cl) < 2
+    d_ref[flat] = np.nan
+    before = np.isfinite(d_ref).sum()
+    d_ref = ref.speckle_reference(d_ref, 12, 0.05)  # sub-pixel steps split regions
+    c_ref[np.isnan(d_ref)] = 0.0
+    assert 0 < np.isfinite(d_ref).sum() < before  # the filter removed something and kept something
+    np.testing.assert_array_equal(np.isnan(d), np.isnan(d_ref))
+    np.testing.assert_allclose(d, d_ref, atol=1e-5)
+    np.testing.assert_allclose(c, c_ref, atol=1e-6)
