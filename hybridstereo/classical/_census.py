@@ -162,12 +162,14 @@ class CensusMatcher:
     """Census SGM matcher that keeps its buffers between calls (one image size at a time).
 
     ``CensusMatcher(settings).compute(left, right)`` runs census → Hamming costs → SGM
-    over 4 or 8 paths → WTA with uniqueness, left-right check and sub-pixel
-    refinement → speckle removal. With 4 paths everything after the census is one
-    kernel (:func:`._kernels.sgm4_kernel`): a downward and an upward sweep, two
-    threads, costs computed once, selection fused with the last path. That kernel
-    is compiled for each number of disparities (constant d loops), so the first
-    matcher with a new ``max_disp`` spends some seconds compiling (cached on disk).
+    over 3, 4 or 8 paths → WTA with uniqueness, left-right check and sub-pixel
+    refinement → speckle removal. With 3 or 4 paths all of it is one kernel
+    (:func:`._kernels.match3_kernel`: one sweep, one parallel region;
+    :func:`._kernels.match4_kernel`: a downward and an upward sweep, two regions),
+    two threads, costs computed row by row, selection fused with the last path.
+    These kernels are compiled for each number of disparities (constant d loops), so
+    the first matcher with a new ``max_disp`` spends some seconds compiling (cached
+    on disk).
 
     Parameters
     ----------
@@ -182,7 +184,7 @@ class CensusMatcher:
         self.settings = settings
         self._shape = None
         self._p2 = settings.p2_table()
-        self._d_tag = K.disparity_tag(settings.max_disp)  # D as a type: constant d loops in the 4-path kernel
+        self._d_tag = K.disparity_tag(settings.max_disp)  # D as a type: constant d loops in the 3/4-path kernels
         if settings.p2_gradient == 0:
             self._p2 = self._p2[:1].copy()  # constant P2: the kernels then skip the intensity lookups
 
@@ -203,9 +205,8 @@ class CensusMatcher:
             self._paths = np.empty((2, 3, w, d + 3), np.uint16)
             self._right_key = np.empty((1, h, w), np.uint32)
             self._best_d = np.empty((h, w), np.int16)
-        self._labels = np.empty((h, w), np.int32)
-        self._pending = np.empty((2, h * w), np.int32)
-        self._members = np.empty((2, h * w), np.int32)
+        self._parent = np.empty(h * w, np.int32)  # speckle filter: union-find forest and region sizes
+        self._size = np.empty(h * w, np.int32)
         self._shape = shape
 
     def _census(self, left, right) -> None:
@@ -216,25 +217,29 @@ class CensusMatcher:
         self._pair[1] = right
         K.census_kernel(self._pair, h, w, use_mean, self._codes)
 
-    def _sgm4(self, left, select: bool, disp, conf) -> None:
+    def _sgm4(self, left) -> None:
         s = self.settings
         K.sgm4_kernel(self._codes_l, self._codes_r, left, *self._d_tag, s.n_bits, s.P1, self._p2, self._agg,
-                      self._paths, select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, disp, conf)
+                      self._paths)
 
-    def _sgm3(self, left, select: bool, disp, conf) -> None:
+    def _sgm3(self, left) -> None:
         s = self.settings
         K.sgm3_kernel(self._codes_l, self._codes_r, left, *self._d_tag, s.n_bits, s.P1, self._p2, self._paths,
-                      select, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, self._agg, disp, conf)
+                      self._agg)
 
-    def _match3(self, left, right, disp, conf) -> None:
+    def _match(self, left, right, disp, conf) -> None:
+        """The fused 3- or 4-path matcher: census, SGM, selection, checks and speckle filter in one kernel."""
         s = self.settings
         win_h, win_w = _window_shape(s.window)
         self._pair[0] = left
         self._pair[1] = right
-        K.match3_kernel(self._pair, win_h, win_w, s.reference == "mean", self._codes, *self._d_tag, s.n_bits, s.P1,
-                        self._p2, self._paths, s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits,
-                        s.speckle_window, np.float32(s.speckle_range), self._labels, self._pending, self._members,
-                        disp, conf)
+        head = (self._pair, win_h, win_w, s.reference == "mean", self._codes, *self._d_tag, s.n_bits, s.P1, self._p2)
+        tail = (s.uniqueness, s.subpixel, s.lr_max_diff, s.min_texture_bits, s.speckle_window,
+                np.float32(s.speckle_range), self._parent, self._size, disp, conf)
+        if s.paths == 3:
+            K.match3_kernel(*head, self._paths, *tail)
+        else:
+            K.match4_kernel(*head, self._agg, self._paths, *tail)
 
     def _sgm8(self, left) -> None:
         s = self.settings
@@ -253,13 +258,12 @@ class CensusMatcher:
         left, right = self._check_pair(left, right)
         self._buffers(left.shape)
         self._census(left, right)
-        empty = np.empty((0, 0), np.float32)
         if self.settings.paths == 3:
             if self._agg.shape != left.shape + (self.settings.max_disp,):
                 self._agg = np.empty(left.shape + (self.settings.max_disp,), np.uint16)
-            self._sgm3(left, False, empty, empty)
+            self._sgm3(left)
         elif self.settings.paths == 4:
-            self._sgm4(left, False, empty, empty)
+            self._sgm4(left)
         else:
             self._sgm8(left)
         return self._agg
@@ -301,24 +305,20 @@ class CensusMatcher:
         h, w = left.shape
         disp = np.empty((h, w), np.float32)
         conf = np.empty((h, w), np.float32)
-        if s.paths == 3:  # census, one SGM sweep with the selection and checks, speckle: one parallel region
-            self._match3(left, right, disp, conf)
+        if s.paths in (3, 4):  # census, SGM with the selection and checks fused, speckle: one kernel
+            self._match(left, right, disp, conf)
             return (disp, conf) if return_confidence else disp
         self._census(left, right)
-        if s.paths == 4:  # selection, left-right and texture checks fused with the last sweep
-            self._sgm4(left, True, disp, conf)
-        else:
-            self._sgm8(left)
-            K.select_kernel(self._agg, s.uniqueness, s.subpixel, disp, conf, self._best_d, self._right_key)
-            if s.lr_max_diff >= 0:
-                K.lr_check_kernel(disp, conf, self._best_d, self._right_key, s.lr_max_diff)
-            if s.min_texture_bits > 0:
-                flat = np.bitwise_count(self._codes_l) < s.min_texture_bits
-                disp[flat] = np.nan
-                conf[flat] = 0.0
+        self._sgm8(left)
+        K.select_kernel(self._agg, s.uniqueness, s.subpixel, disp, conf, self._best_d, self._right_key)
+        if s.lr_max_diff >= 0:
+            K.lr_check_kernel(disp, conf, self._best_d, self._right_key, s.lr_max_diff)
+        if s.min_texture_bits > 0:
+            flat = np.bitwise_count(self._codes_l) < s.min_texture_bits
+            disp[flat] = np.nan
+            conf[flat] = 0.0
         if s.speckle_window > 0:
-            K.speckle_kernel(disp, conf, s.speckle_window, np.float32(s.speckle_range), self._labels, self._pending,
-                             self._members)
+            K.speckle_kernel(disp, conf, s.speckle_window, np.float32(s.speckle_range), self._parent, self._size)
         return (disp, conf) if return_confidence else disp
 
 

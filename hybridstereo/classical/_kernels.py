@@ -107,6 +107,19 @@ class _Lanes:
     def umin(self, x, y):
         return self.where(self.cmp("<", x, y), x, y)
 
+    def first_set(self, masks):
+        """Index of the first true lane of the D-lane mask (the chunk masks as one integer, count trailing zeros)."""
+        n = sum(k for _, k in self.chunks)
+        wide = ir.IntType(n)
+        bits = None
+        for (o, k), m in zip(self.chunks, masks):
+            part = self.b.shl(self.b.zext(self.b.bitcast(m, ir.IntType(k)), wide), ir.Constant(wide, o))
+            bits = part if bits is None else self.b.or_(bits, part)
+        fn = cgutils.get_or_insert_function(self.b.module, ir.FunctionType(wide, [wide, ir.IntType(1)]),
+                                            f"llvm.cttz.i{n}")
+        first = self.b.call(fn, [bits, ir.Constant(ir.IntType(1), 0)])  # D when no lane is set
+        return self.b.trunc(first, self.u16) if n > 16 else self.b.zext(first, self.u16) if n < 16 else first
+
     def min_all(self, vecs):
         """Smallest lane: full chunks folded lane-wise, then one horizontal reduction per chunk length."""
         acc = {}
@@ -208,7 +221,7 @@ def _select_ir(lanes, f, x):
     none = lanes.splat(ir.Constant(lanes.u16, 0xFFFF))
     fv = lanes.where(lanes.cmp("<=", d, lanes.splat(x)), f, none)  # d <= x exists
     best = lanes.min_all(fv)
-    bd = lanes.min_all(lanes.where(lanes.cmp("==", fv, lanes.splat(best)), d, none))
+    bd = lanes.first_set(lanes.cmp("==", fv, lanes.splat(best)))
     one = ir.Constant(lanes.u16, 1)
     lo = b.select(b.icmp_unsigned(">", bd, ir.Constant(lanes.u16, 0)), b.sub(bd, one), ir.Constant(lanes.u16, 0))
     span = b.sub(b.add(bd, one), lo)  # d in [lo, bd + 1] is left out
@@ -733,21 +746,17 @@ def _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, 
 
 
 @nb.njit(parallel=True, cache=True)
-def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
-                lr_max_diff, min_bits, disp, conf):
-    """Costs, the 4-path SGM and (``select``) the selection, in two parallel regions of two parts.
+def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
+    """Costs and the 4-path SGM sums ``agg`` (uint16 ``[H, W, D]``), in two parallel regions of two parts.
 
     Part 0 sweeps down from the top row, part 1 up from the bottom row. First each
     computes, for its half of the rows, the costs (row by row, never stored whole),
-    both horizontal paths and its vertical path, and stores their sum in ``agg``
-    (uint16 ``[H, W, D]``). Then each
-    carries its vertical path on through the other half, where the sum of the first
-    part is waiting, and so holds the final costs of every row there: they are
-    selected at once (``disp``/``conf`` ``[H, W]`` float32; uniqueness, sub-pixel,
-    left-right check with ``lr_max_diff`` (-1: off), texture check with ``min_bits``
-    (0: off)) or, without ``select``, written back into ``agg``. ``state`` is uint16
-    ``[2, 2, W, D + 3]``: previous/current vertical path costs of each part. The two
-    parts have equal work, so two threads split it evenly.
+    both horizontal paths and its vertical path, and stores their sum in ``agg``.
+    Then each carries its vertical path on through the other half, where the sum of
+    the first part is waiting, and so holds the final costs of every row there:
+    :func:`match4_kernel` selects them at once, this kernel writes them back into
+    ``agg``. ``state`` is uint16 ``[2, 2, W, D + 3]``: previous/current vertical path
+    costs of each part. The two parts have equal work, so two threads split it evenly.
 
     ``d_hi, d_lo = disparity_tag(D)`` give the number of disparities as the lengths of
     two tuples, which are part of their types: every D gets its own compiled kernel
@@ -756,11 +765,12 @@ def sgm4_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select,
     because a parallel region takes tuples of at most 100 elements. The first call
     with a new D compiles (seconds; cached on disk afterwards).
     """
+    no_output = np.empty((0, 0), np.float32)
     for part in nb.prange(2):
         _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state)
     for part in nb.prange(2):
-        _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, select, uniqueness, subpixel,
-                     lr_max_diff, min_bits, disp, conf)
+        _sgm4_second(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, False, 0.0, False, -1, 0,
+                     no_output, no_output)
 
 
 @nb.njit(cache=True)
@@ -828,25 +838,24 @@ def _sgm3_part(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, select,
 
 
 @nb.njit(parallel=True, cache=True)
-def sgm3_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, select, uniqueness, subpixel, lr_max_diff,
-                min_bits, agg, disp, conf):
-    """Costs, the 3-path SGM and (``select``) the selection in one sweep, two parallel parts.
+def sgm3_kernel(cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, agg):
+    """Costs and the 3-path SGM sums ``agg`` (uint16 ``[H, W, D]``) in one sweep of two parallel parts.
 
     The paths are left→right, right→left and the vertical path from the nearer image
     border: downwards over the top half of the rows (part 0), upwards over the bottom
     half (part 1), so the two parts are independent and equal (no stripe seams to
-    warm up, the same result on any number of threads). Arguments as
-    :func:`sgm4_kernel`; ``agg`` (uint16 ``[H, W, D]``) receives the summed costs only
-    without ``select``.
+    warm up, the same result on any number of threads). :func:`match3_kernel` selects
+    each row's sums at once instead of storing them. Arguments as :func:`sgm4_kernel`.
     """
+    no_output = np.empty((0, 0), np.float32)
     for part in nb.prange(2):
-        _sgm3_part(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, select, uniqueness, subpixel,
-                   lr_max_diff, min_bits, agg, disp, conf)
+        _sgm3_part(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, False, 0.0, False, -1, 0, agg,
+                   no_output, no_output)
 
 
 @nb.njit(parallel=True, cache=True)
 def match3_kernel(pair, win_h, win_w, use_mean, codes, d_hi, d_lo, n_bits, p1, p2_lut, state, uniqueness, subpixel,
-                  lr_max_diff, min_bits, speckle_window, speckle_range, labels, pending, members, disp, conf):
+                  lr_max_diff, min_bits, speckle_window, speckle_range, parent, size, disp, conf):
     """The whole 3-path census matcher of one uint8 pair ``pair[2, H, W]`` in one parallel region.
 
     Each of the two parts (the top ``(H + 1) // 2`` rows and the rest) makes the
@@ -858,9 +867,9 @@ def match3_kernel(pair, win_h, win_w, use_mean, codes, d_hi, d_lo, n_bits, p1, p
     ``speckle_window`` 0 disables the filter; other arguments as :func:`sgm3_kernel`,
     :func:`census_kernel` and :func:`speckle_kernel`.
     """
-    h, w = pair.shape[1], pair.shape[2]
+    h = pair.shape[1]
     half = (h + 1) // 2
-    scratch = _speckle_scratch(w)
+    reach = np.zeros(2, np.int64)
     no_agg = np.empty((0, 0, 0), np.uint16)
     for part in nb.prange(2):
         y_lo = 0 if part == 0 else half
@@ -870,9 +879,39 @@ def match3_kernel(pair, win_h, win_w, use_mean, codes, d_hi, d_lo, n_bits, p1, p
         _sgm3_part(part, codes[0], codes[1], pair[0], d_hi, d_lo, n_bits, p1, p2_lut, state, True, uniqueness,
                    subpixel, lr_max_diff, min_bits, no_agg, disp, conf)
         if speckle_window > 0:
-            _speckle_part(part, half, disp, conf, speckle_window, speckle_range, labels, pending, members, scratch)
+            reach[part] = _speckle_part(part, half, disp, conf, speckle_window, speckle_range, parent, size)[1]
     if speckle_window > 0:
-        _speckle_join(half, disp, conf, speckle_window, speckle_range, members, scratch)
+        _speckle_join(half, disp, conf, speckle_window, speckle_range, parent, size, reach[0], reach[1])
+
+
+@nb.njit(parallel=True, cache=True)
+def match4_kernel(pair, win_h, win_w, use_mean, codes, d_hi, d_lo, n_bits, p1, p2_lut, agg, state, uniqueness,
+                  subpixel, lr_max_diff, min_bits, speckle_window, speckle_range, parent, size, disp, conf):
+    """The whole 4-path census matcher of one uint8 pair ``pair[2, H, W]`` in two parallel regions.
+
+    Region 1: each part makes the census codes of its half of the rows and runs
+    :func:`_sgm4_first`. Region 2: :func:`_sgm4_second` with the selection, then the
+    speckle labelling of the half it selected (part 0 sweeps down into the bottom
+    half). The seam regions are joined afterwards. Arguments as :func:`match3_kernel`
+    and :func:`sgm4_kernel`.
+    """
+    h = pair.shape[1]
+    half = (h + 1) // 2
+    reach = np.zeros(2, np.int64)
+    for part in nb.prange(2):
+        y_lo = 0 if part == 0 else half
+        y_hi = half if part == 0 else h
+        _census_rows(pair[0], y_lo, y_hi, win_h, win_w, use_mean, codes[0])
+        _census_rows(pair[1], y_lo, y_hi, win_h, win_w, use_mean, codes[1])
+        _sgm4_first(part, codes[0], codes[1], pair[0], d_hi, d_lo, n_bits, p1, p2_lut, agg, state)
+    for part in nb.prange(2):
+        _sgm4_second(part, codes[0], codes[1], pair[0], d_hi, d_lo, n_bits, p1, p2_lut, agg, state, True,
+                     uniqueness, subpixel, lr_max_diff, min_bits, disp, conf)
+        if speckle_window > 0:  # part 0 has selected the bottom rows, part 1 the top rows
+            reach[1 - part] = _speckle_part(1 - part, half, disp, conf, speckle_window, speckle_range, parent,
+                                            size)[1]
+    if speckle_window > 0:
+        _speckle_join(half, disp, conf, speckle_window, speckle_range, parent, size, reach[0], reach[1])
 
 
 @nb.njit(parallel=True, cache=True)
@@ -945,147 +984,133 @@ def select_kernel(agg, uniqueness, subpixel, disp, conf, best_d, right_key):
             _right_keys(fin, dm, xs, rk)
 
 
-@nb.njit(cache=True, inline="always")
-def _speckle_half(disp, conf, y_lo, y_hi, seam_y, max_size, max_diff, labels, pending, members, seam_node,
-                  node_size, kept):
-    """Flood fill of the regions inside rows ``[y_lo, y_hi)``; see :func:`speckle_kernel`.
-
-    Regions smaller than ``max_size`` that miss row ``seam_y`` are removed at once. A
-    region on the seam row gets one node per seam pixel (``seam_node[x]``, the first
-    such pixel's node carrying the region's size in ``node_size``); the small ones keep
-    their pixels in ``members`` and are listed in ``kept`` (start, count, node) for the
-    merge. Returns (pixels removed, regions listed).
-    """
-    h, w = disp.shape
-    removed = 0
-    n_kept = 0
-    used = 0  # members[:used] hold the pixels of the listed regions
-    for y0 in range(y_lo, y_hi):
-        for x0 in range(w):
-            if labels[y0, x0] != 0 or np.isnan(disp[y0, x0]):
-                continue
-            label = y0 * w + x0 + 1
-            labels[y0, x0] = label
-            pending[0] = y0 * w + x0
-            top = 1
-            count = 0
-            first_node = -1
-            while top > 0:
-                top -= 1
-                idx = pending[top]
-                members[used + count] = idx
-                count += 1
-                y = idx // w
-                x = idx - y * w
-                if y == seam_y:
-                    seam_node[x] = x if first_node < 0 else first_node
-                    first_node = seam_node[x]
-                dv = disp[y, x]
-                for k in range(4):
-                    yy = y + (1 if k == 0 else (-1 if k == 1 else 0))
-                    xx = x + (1 if k == 2 else (-1 if k == 3 else 0))
-                    if yy < y_lo or yy >= y_hi or xx < 0 or xx >= w or labels[yy, xx] != 0:
-                        continue
-                    nv = disp[yy, xx]
-                    if np.isnan(nv) or abs(nv - dv) > max_diff:
-                        continue
-                    labels[yy, xx] = label
-                    pending[top] = yy * w + xx
-                    top += 1
-            if first_node >= 0:
-                node_size[first_node] = count
-                if count < max_size:
-                    kept[n_kept, 0] = used
-                    kept[n_kept, 1] = count
-                    kept[n_kept, 2] = first_node
-                    n_kept += 1
-                    used += count
-            elif count < max_size:
-                removed += count
-                for i in range(used, used + count):
-                    idx = members[i]
-                    y = idx // w
-                    disp[y, idx - y * w] = np.nan
-                    conf[y, idx - y * w] = 0.0
-    return removed, n_kept
+_SEAM = np.int32(1 << 30)  # flag bit of a region size: the region reaches the seam row between the two parts
 
 
 @nb.njit(cache=True, inline="always")
-def _root(parent, i):
+def _find(parent, i):
+    """Root of pixel i in the union-find forest ``parent`` (flat int32), halving the path on the way."""
     while parent[i] != i:
         parent[i] = parent[parent[i]]
         i = parent[i]
     return i
 
 
-@nb.njit(cache=True)
-def _speckle_scratch(w):
-    """Seam bookkeeping of :func:`_speckle_part`: (seam_node ``[2, W]``, node_size ``[2 W]``, kept ``[2, W, 3]``,
-    counts ``[2, 2]``)."""
-    return (np.full((2, w), -1, np.int64), np.zeros(2 * w, np.int64), np.empty((2, w, 3), np.int64),
-            np.zeros((2, 2), np.int64))
+@nb.njit(cache=True, inline="always")
+def _close(a, b, max_diff):
+    return abs(np.float64(a) - np.float64(b)) <= np.float64(max_diff)
 
 
 @nb.njit(cache=True)
-def _speckle_part(part, mid, disp, conf, max_size, max_diff, labels, pending, members, scratch):
-    """Flood fill of the top rows ``[0, mid)`` (``part`` 0) or the bottom rows ``[mid, H)`` (1)."""
+def _speckle_part(part, mid, disp, conf, max_size, max_diff, parent, size):
+    """Regions of the top rows ``[0, mid)`` (``part`` 0) or the bottom rows ``[mid, H)`` (1), union-find in 3 scans.
+
+    Scan 1 joins every valid pixel with its left and upper neighbour when they are close
+    (a region's root is its first pixel in raster order); scan 2 points every pixel at its
+    root and counts the region sizes (``size[root]``, with the ``_SEAM`` bit for a region on
+    the seam row); scan 3 removes the small regions off the seam (a branch per pixel, not a
+    flood fill's four unpredictable ones). Returns (pixels removed, how far from the seam
+    row the small seam regions reach, in rows).
+    """
     h, w = disp.shape
-    seam_node, node_size, kept, counts = scratch
     y_lo = 0 if part == 0 else mid
     y_hi = mid if part == 0 else h
-    labels[y_lo:y_hi] = 0
-    removed, n_kept = _speckle_half(disp, conf, y_lo, y_hi, mid - 1 if part == 0 else mid, max_size, max_diff,
-                                    labels, pending[part], members[part], seam_node[part],
-                                    node_size[part * w:(part + 1) * w], kept[part])
-    counts[part, 0] = removed
-    counts[part, 1] = n_kept
+    seam_y = (mid - 1 if mid < h else -1) if part == 0 else mid  # one part only (H = 1): no seam
+    for y in range(y_lo, y_hi):
+        row = disp[y]
+        for x in range(w):
+            i = y * w + x
+            v = row[x]
+            if np.isnan(v):
+                parent[i] = -1
+                continue
+            parent[i] = i
+            size[i] = 0
+            if x > 0 and parent[i - 1] >= 0 and _close(v, row[x - 1], max_diff):
+                parent[i] = _find(parent, i - 1)
+            if y > y_lo and parent[i - w] >= 0 and _close(v, disp[y - 1, x], max_diff):
+                a = _find(parent, i)
+                b = _find(parent, i - w)
+                parent[max(a, b)] = min(a, b)
+    for y in range(y_lo, y_hi):
+        for x in range(w):
+            i = y * w + x
+            if parent[i] < 0:
+                continue
+            r = _find(parent, i)
+            parent[i] = r
+            size[r] += 1
+            if y == seam_y:
+                size[r] |= _SEAM
+    removed = 0
+    reach = 0
+    for y in range(y_lo, y_hi):
+        for x in range(w):
+            i = y * w + x
+            if parent[i] < 0:
+                continue
+            n = size[parent[i]]
+            if n < max_size:  # small and off the seam (the flag makes n large)
+                disp[y, x] = np.nan
+                conf[y, x] = 0.0
+                removed += 1
+            elif (n & _SEAM) and (n & (_SEAM - 1)) < max_size:
+                reach = max(reach, abs(y - seam_y))
+    return removed, reach
 
 
 @nb.njit(cache=True)
-def _speckle_join(mid, disp, conf, max_size, max_diff, members, scratch):
-    """Join the regions of both parts that meet at the seam, remove the small ones; returns pixels removed."""
-    w = disp.shape[1]
-    seam_node, node_size, kept, counts = scratch
-    removed = counts[0, 0] + counts[1, 0]
-    parent = np.arange(2 * w)
-    for x in range(w):  # nodes of one region on one side are joined already; join across the seam
-        a = seam_node[0, x]
-        b = seam_node[1, x]
-        if a >= 0 and b >= 0 and abs(disp[mid, x] - disp[mid - 1, x]) <= max_diff:
-            ra = _root(parent, a)
-            rb = _root(parent, w + b)
+def _speckle_join(mid, disp, conf, max_size, max_diff, parent, size, reach_up, reach_down):
+    """Join the regions of both parts across the seam and remove those still small; returns pixels removed.
+
+    Only the rows within reach of small seam regions (``reach_up`` rows above row
+    ``mid - 1``, ``reach_down`` below row ``mid``) are scanned again.
+    """
+    h, w = disp.shape
+    if mid <= 0 or mid >= h:
+        return 0
+    for x in range(w):
+        a = (mid - 1) * w + x
+        b = mid * w + x
+        if parent[a] >= 0 and parent[b] >= 0 and _close(disp[mid - 1, x], disp[mid, x], max_diff):
+            ra = _find(parent, a)
+            rb = _find(parent, b)
             if ra != rb:
-                parent[rb] = ra
-                node_size[ra] += node_size[rb]
-    for part in range(2):
-        for j in range(counts[part, 1]):
-            start, count, node = kept[part, j, 0], kept[part, j, 1], kept[part, j, 2]
-            if node_size[_root(parent, part * w + node)] < max_size:
-                removed += count
-                for i in range(start, start + count):
-                    idx = members[part, i]
-                    y = idx // w
-                    disp[y, idx - y * w] = np.nan
-                    conf[y, idx - y * w] = 0.0
+                lo, hi = min(ra, rb), max(ra, rb)
+                parent[hi] = lo
+                size[lo] = ((size[lo] & (_SEAM - 1)) + (size[hi] & (_SEAM - 1))) | _SEAM
+    removed = 0
+    for y in range(max(mid - 1 - reach_up, 0), min(mid + reach_down + 1, h)):
+        for x in range(w):
+            i = y * w + x
+            if parent[i] < 0:
+                continue
+            n = size[_find(parent, i)]
+            if (n & _SEAM) and (n & (_SEAM - 1)) < max_size:
+                disp[y, x] = np.nan
+                conf[y, x] = 0.0
+                removed += 1
     return removed
 
 
 @nb.njit(parallel=True, cache=True)
-def speckle_kernel(disp, conf, max_size, max_diff, labels, pending, members):
+def speckle_kernel(disp, conf, max_size, max_diff, parent, size):
     """Set to NaN (and ``conf`` to 0) the 4-connected regions (|Δd| ≤ ``max_diff``) smaller than ``max_size``.
 
-    The top ``(H + 1) // 2`` rows and the rest are filled in parallel; the regions
-    that meet at the seam between them are then joined (union-find over the seam
-    pixels) and removed when their joined size is too small. ``labels`` (int32
-    ``[H, W]``), ``pending`` and ``members`` (int32 ``[2, H·W]``, one row per part) are
-    scratch buffers. Returns the number of pixels removed.
+    The top ``(H + 1) // 2`` rows and the rest are labelled in parallel (union-find,
+    :func:`_speckle_part`); the regions that meet at the seam between them are then
+    joined and removed when their joined size is too small. ``parent`` and ``size`` are
+    int32 ``[H·W]`` scratch buffers. Returns the number of pixels removed.
     """
-    h, w = disp.shape
+    h = disp.shape[0]
     mid = (h + 1) // 2
-    scratch = _speckle_scratch(w)
+    counts = np.zeros((2, 2), np.int64)  # (removed, reach) per part
     for part in nb.prange(2):
-        _speckle_part(part, mid, disp, conf, max_size, max_diff, labels, pending, members, scratch)
-    return _speckle_join(mid, disp, conf, max_size, max_diff, members, scratch)
+        removed, reach = _speckle_part(part, mid, disp, conf, max_size, max_diff, parent, size)
+        counts[part, 0] = removed
+        counts[part, 1] = reach
+    return counts[0, 0] + counts[1, 0] + _speckle_join(mid, disp, conf, max_size, max_diff, parent, size,
+                                                       counts[0, 1], counts[1, 1])
 
 
 # ----------------------------------------------------------------------------- reconstruction

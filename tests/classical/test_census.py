@@ -111,8 +111,8 @@ def test_speckle_matches_reference(rng, levels, max_size, threads):
     old = numba.get_num_threads()
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     try:
-        removed = K.speckle_kernel(out, conf, max_size, np.float32(0.0), np.empty((21, 25), np.int32),
-                                   np.empty((2, 525), np.int32), np.empty((2, 525), np.int32))
+        removed = K.speckle_kernel(out, conf, max_size, np.float32(0.0), np.empty(525, np.int32),
+                                   np.empty(525, np.int32))
     finally:
         numba.set_num_threads(old)
     np.testing.assert_array_equal(out, expected)
@@ -254,3 +254,18 @@ def test_fused_three_path_matcher_with_speckle_matches_reference(rng, threads, h
     np.testing.assert_array_equal(np.isnan(d), np.isnan(d_ref))
     np.testing.assert_allclose(d, d_ref, atol=1e-5)
     np.testing.assert_allclose(c, c_ref, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape", [(1, 40), (2, 40), (3, 5), (60, 9)])
+def test_speckle_matches_reference_on_thin_images(rng, shape):
+    # one row (a single part, no seam), two rows (a seam and nothing else), tall and narrow (long regions
+    # crossing the seam)
+    disp = rng.integers(0, 3, shape).astype(np.float32)
+    disp[rng.random(shape) < 0.15] = np.nan
+    expected = ref.speckle_reference(disp, 6, 0.0)
+    out = disp.copy()
+    n = shape[0] * shape[1]
+    removed = K.speckle_kernel(out, np.ones_like(disp), 6, np.float32(0.0), np.empty(n, np.int32),
+                               np.empty(n, np.int32))
+    np.testing.assert_array_equal(out, expected)
+    assert removed == np.isnan(expected).sum() - np.isnan(disp).sum()
