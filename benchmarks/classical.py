@@ -5,10 +5,15 @@ Prints, all in one process so the ratios compare like with like:
 1. ms per pair at 346x260 for D = 64/96/192 on 1 and 2 threads (``cv2.setNumThreads`` and
    ``numba.set_num_threads``): in rounds that run each method 4 times in a row, the median (and
    best) of the back-to-back ("warm") calls and the median of each round's first ("cold") call,
-   right after the other matchers ran; the ratio of the census matcher to OpenCV SGBM_3WAY of the
-   same D and thread count;
+   right after the other matchers ran; the ratios of the census matcher (3 paths, the path set of
+   SGBM_3WAY, and the 4-path default) to OpenCV SGBM_3WAY of the same D and thread count. The
+   OpenMP wait policy matters for the census matcher (its threads sleep between calls under
+   ``OMP_WAIT_POLICY=PASSIVE``, the ``scripts/env.sh`` default): it is printed;
 2. EPE, D1-all and density (``hybridstereo.metrics.evaluate``, max_disp 192) on simulated
-   active-stereo bins with ground truth (count images of the label windows);
+   active-stereo bins with ground truth (count images of the label windows), for OpenCV's three
+   modes and the census matcher with 3 and 4 paths, with its default checks and with the looser
+   ones (:data:`LOOSE`) that answer about as many pixels as SGBM_3WAY; with ``--split DIR`` also
+   on every label of a simulated dataset's test split (``hybridstereo simulate-dataset``);
 3. pattern-aware matching (lock-in pattern images, ``pattern_sgm``) against the same census
    matcher on the plain event image on the ``high-speed``, low-light and ``texture-less`` scenes;
 4. the density answered on a static scene with the projector off (should be ~0).
@@ -18,6 +23,7 @@ Run from the repository root on a quiet machine::
     .venv/bin/python benchmarks/classical.py                    # everything (simulation: minutes)
     .venv/bin/python benchmarks/classical.py --only speed --repeats 50
     .venv/bin/python benchmarks/classical.py --data synthetic   # no simulator: blinking-dot pairs
+    .venv/bin/python benchmarks/classical.py --only accuracy --split data/sim_v2 --max-labels 10
 
 The timing input is a real active-stereo bin pair (content barely changes SGM run time).
 """
@@ -31,6 +37,7 @@ import time
 import numpy as np
 
 WINDOW_US = 50_000
+LOOSE = dict(uniqueness=0.05, lr_max_diff=2, P2=120)  # census checks that answer about as often as SGBM_3WAY
 
 
 def simulate(preset: str, *, duration_s: float, seed: int, **kwargs):
@@ -87,34 +94,38 @@ def opencv_matchers(max_disp: int):
             for name, mode in (("SGBM", "sgbm"), ("3WAY", "3way"), ("HH", "hh"))}
 
 
-def census_settings(max_disp: int):
+def census_settings(max_disp: int, paths: int = 4, **kwargs):
     from hybridstereo.classical import CensusSettings
 
-    return CensusSettings(max_disp=max_disp)
+    return CensusSettings(max_disp=max_disp, paths=paths, **kwargs)
 
 
 def speed(left8: np.ndarray, right8: np.ndarray, repeats: int) -> None:
+    import os
+
     import cv2
     import numba
 
     from hybridstereo.classical import CensusMatcher
 
     print(f"\n== speed: ms per pair, {left8.shape[1]}x{left8.shape[0]}, warm median (best) over {repeats} rounds "
-          "of 3 back-to-back calls, and the cold first call of each round; ratio = census / 3WAY median")
-    print(f"{'D':>4} {'thr':>3} | {'SGBM':>15} {'3WAY':>15} {'HH':>15} {'census':>15} | census/3WAY | "
-          f"cold 3WAY  census  ratio")
+          "of 3 back-to-back calls, and the cold first call of each round; census3 = 3 paths, census4 = 4 paths "
+          f"(default); OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}, "
+          f"Numba threading layer {numba.config.THREADING_LAYER}")
+    names = ("SGBM", "3WAY", "HH", "census3", "census4")
+    print(f"{'D':>4} {'thr':>3} | " + " ".join(f"{n:>15}" for n in names) + " | c3/3WAY c4/3WAY | cold: 3WAY census3 ratio")
     for max_disp in (64, 96, 192):
-        census = CensusMatcher(census_settings(max_disp))
+        census = {f"census{p}": CensusMatcher(census_settings(max_disp, paths=p)) for p in (3, 4)}
         cv = opencv_matchers(max_disp)
         for threads in (1, 2):
             cv2.setNumThreads(threads)
             numba.set_num_threads(threads)
-            fns = {name: (lambda m=m: m.compute(left8, right8)) for name, m in cv.items()}
-            fns["census"] = lambda: census.compute(left8, right8)
+            fns = {name: (lambda m=m: m.compute(left8, right8)) for name, m in {**cv, **census}.items()}
             res = timed_rounds(fns, repeats)
-            cols = " ".join(f"{res[k][0]:7.2f} ({res[k][1]:5.2f})" for k in ("SGBM", "3WAY", "HH", "census"))
-            cold = f"{res['3WAY'][2]:9.2f} {res['census'][2]:7.2f} {res['census'][2] / res['3WAY'][2]:6.2f}"
-            print(f"{max_disp:4d} {threads:3d} | {cols} | {res['census'][0] / res['3WAY'][0]:11.2f} | {cold}")
+            cols = " ".join(f"{res[k][0]:7.2f} ({res[k][1]:5.2f})" for k in names)
+            ratios = f"{res['census3'][0] / res['3WAY'][0]:7.2f} {res['census4'][0] / res['3WAY'][0]:7.2f}"
+            cold = f"{res['3WAY'][2]:10.2f} {res['census3'][2]:7.2f} {res['census3'][2] / res['3WAY'][2]:5.2f}"
+            print(f"{max_disp:4d} {threads:3d} | {cols} | {ratios} | {cold}")
 
 
 def score(pred, gt) -> str:
@@ -131,10 +142,40 @@ def accuracy(left, right, times, gt, label: str) -> None:
     print(f"\n== accuracy on {label}: {times.size} bins of {WINDOW_US} µs (count image), D = 64")
     for name, m in opencv_matchers(64).items():
         pred = np.stack([from_opencv_disparity(m.compute(a, b), 64) for a, b in zip(l8, r8)])
-        print(f"  OpenCV {name:6s} {score(pred, gt)}")
-    s = census_settings(64)
-    pred = census_sgm(l8, r8, max_disp=64, window=s.window, P1=s.P1, P2=s.P2, uniqueness=s.uniqueness)
-    print(f"  census      {score(pred, gt)}")
+        print(f"  OpenCV {name:15s} {score(pred, gt)}")
+    for paths in (3, 4):
+        for checks, kwargs in (("", {}), (", loose", LOOSE)):
+            pred = census_sgm(l8, r8, max_disp=64, paths=paths, **kwargs)
+            print(f"  census {paths} paths{checks:7s} {score(pred, gt)}")
+
+
+def split_accuracy(data_dir: str, max_labels: int | None) -> None:
+    """The accuracy rows over the labels of a dataset's test split (frame-averaged, and per sequence)."""
+    from hybridstereo import sgm
+    from hybridstereo.classical import census_sgm
+    from hybridstereo.evaluation import EvalSettings, StreamMethod, average_frames, evaluate_sequence, find_sequences
+
+    def census(paths, kwargs):
+        return lambda l, r, t, w, meta: census_sgm(l, r, times_us=t, window_us=w, max_disp=64, paths=paths, **kwargs)
+
+    methods = {"OpenCV 3WAY": lambda l, r, t, w, meta: sgm(l, r, times_us=t, window_us=w, max_disp=64, mode="3way")}
+    for paths in (3, 4):
+        for checks, kwargs in (("", {}), (", loose", LOOSE)):
+            methods[f"census {paths} paths{checks}"] = census(paths, kwargs)
+    settings = EvalSettings(max_labels=max_labels)
+    frames = {name: [] for name in methods}
+    print(f"\n== accuracy on the test split of {data_dir} (count images of the label period, D = 64)")
+    for seq, _, opener in find_sequences(data_dir, split="test"):
+        recording = opener()
+        for name, fn in methods.items():
+            result = evaluate_sequence(recording, StreamMethod(name, fn), settings)
+            frames[name] += result["frames"]
+            s = result["summary"]
+            print(f"  {seq[:40]:40s} {name:21s} EPE {s['epe']:6.3f}  D1 {s['d1']:6.3f}  density {s['density']:5.3f}")
+    for name, fr in frames.items():
+        s = average_frames(fr)
+        print(f"  {'all ' + str(len(fr)) + ' bins':40s} {name:21s} EPE {s['epe']:6.3f}  D1 {s['d1']:6.3f}  "
+              f"density {s['density']:5.3f}")
 
 
 def pattern_vs_plain(left, right, times, gt, label: str) -> None:
@@ -153,6 +194,8 @@ def main() -> None:
     ap.add_argument("--data", choices=("sim", "synthetic"), default="sim")
     ap.add_argument("--only", choices=("speed", "accuracy", "pattern", "static"), action="append")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--split", metavar="DIR", help="also score the accuracy rows on DIR's test split")
+    ap.add_argument("--max-labels", type=int, help="labels per test-split sequence (default: all)")
     args = ap.parse_args()
     parts = args.only or ["speed", "accuracy", "pattern", "static"]
 
@@ -171,6 +214,8 @@ def main() -> None:
         speed(l8[0], r8[0], args.repeats)
     if "accuracy" in parts:
         accuracy(*indoor, label=f"{args.data} indoor, projector on")
+        if args.split:
+            split_accuracy(args.split, args.max_labels)
     if "pattern" in parts:
         print("\n== pattern-aware vs plain event image (census SGM, D = 64)")
         if args.data == "sim":
