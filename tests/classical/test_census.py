@@ -131,18 +131,19 @@ def test_known_shift_is_recovered(rng):
     assert ((c >= 0) & (c <= 1)).all() and (c[np.isnan(d)] == 0).all()
 
 
-def test_slanted_plane_events_davis_size(slanted_pair):
+@pytest.mark.parametrize("paths", [3, 4])
+def test_slanted_plane_events_davis_size(slanted_pair, paths):
     from hybridstereo import representations as rep
 
     left, right, gt = slanted_pair
     truth = hybridstereo.synthetic.slanted_plane_disparity()
-    d = hybridstereo.census_sgm(left, right, times_us=[50_000], window_us=50_000, max_disp=64)
+    d = hybridstereo.census_sgm(left, right, times_us=[50_000], window_us=50_000, max_disp=64, paths=paths)
     assert d.shape == (1, 260, 346) and d.dtype == np.float32
     ok = np.isfinite(d[0])
     assert ok.mean() > 0.85
     assert np.abs(d[0][ok] - truth[ok]).mean() < 0.5
     img = rep.to_single_channel(rep.count_image(left), mode="sum")
-    d2 = census_sgm(img, rep.to_single_channel(rep.count_image(right), mode="sum"), max_disp=64)
+    d2 = census_sgm(img, rep.to_single_channel(rep.count_image(right), mode="sum"), max_disp=64, paths=paths)
     np.testing.assert_array_equal(d2, d[0])  # float bins go through the same normalisation
 
 

@@ -42,15 +42,18 @@ def test_pattern_aware_beats_plain_event_image(preset, kwargs):
     assert aware["epe"] <= plain["epe"] and aware["d1"] <= plain["d1"] and aware["density"] >= plain["density"]
 
 
-def test_census_no_worse_than_3way_on_active_stereo_bins():
-    """The bar compares at (almost) equal density: the defaults trade density for accuracy (measured:
-    EPE 0.51 / D1 0.03 at density 0.33 vs 3WAY's 1.55 / 0.13 at 0.52), so the matcher runs here with the
-    looser checks that match 3WAY's density (uniqueness 0.05, LR ±2 px, P2 120)."""
+@pytest.mark.parametrize("paths", [3, 4])
+def test_census_no_worse_than_3way_on_active_stereo_bins(paths):
+    """The bar compares at (almost) equal density: the defaults trade density for accuracy (measured,
+    4 / 3 paths: EPE 0.51 / 0.56, D1 0.030 / 0.032 at density 0.33 vs 3WAY's 1.55 / 0.13 at 0.52), so the
+    matcher runs here with the looser checks that match 3WAY's density (uniqueness 0.05, LR ±2 px, P2 120;
+    measured 1.16 / 1.48 EPE, D1 0.112 / 0.124 at 0.51 / 0.52)."""
     left, right, times, gt = _scene("indoor")
     l8, r8 = _bins(left, times), _bins(right, times)
     m = SGBMSettings(max_disp=64, mode="3way").create()
     ref = evaluate(np.stack([from_opencv_disparity(m.compute(a, b), 64) for a, b in zip(l8, r8)]), gt, max_disp=192)
-    default = evaluate(census_sgm(l8, r8, max_disp=64), gt, max_disp=192)
+    default = evaluate(census_sgm(l8, r8, max_disp=64, paths=paths), gt, max_disp=192)
     assert default["epe"] < 0.5 * ref["epe"] and default["d1"] < 0.5 * ref["d1"]
-    dense = evaluate(census_sgm(l8, r8, max_disp=64, uniqueness=0.05, lr_max_diff=2, P2=120), gt, max_disp=192)
+    dense = evaluate(census_sgm(l8, r8, max_disp=64, paths=paths, uniqueness=0.05, lr_max_diff=2, P2=120), gt,
+                     max_disp=192)
     assert dense["epe"] <= ref["epe"] and dense["d1"] <= ref["d1"] and dense["density"] >= ref["density"] - 0.05
