@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -322,6 +323,28 @@ class CensusMatcher:
         return (disp, conf) if return_confidence else disp
 
 
+_MATCHERS = threading.local()  # per thread: the matchers of the last few settings, their buffers reused
+_MATCHERS_KEPT = 4
+
+
+def _cached_matcher(settings: CensusSettings) -> CensusMatcher:
+    """A matcher for ``settings`` whose buffers survive between :func:`census_sgm` calls of this thread.
+
+    Fresh buffers cost page faults on every call (measured at D = 64, 2 threads: 7.2 vs 5.5 ms per
+    pair with the 3-path matcher); one matcher per thread keeps concurrent calls apart.
+    """
+    cache = getattr(_MATCHERS, "by_settings", None)
+    if cache is None:
+        cache = _MATCHERS.by_settings = {}
+    matcher = cache.pop(settings, None)
+    if matcher is None:
+        matcher = CensusMatcher(settings)
+    cache[settings] = matcher  # most recently used last
+    while len(cache) > _MATCHERS_KEPT:
+        del cache[next(iter(cache))]
+    return matcher
+
+
 def census_sgm(left_bins, right_bins, *, max_disp: int = 64, window: str = "9x7", reference: str = "mean",
                paths: int = 4, P1: int = 7, P2: int = 84, p2_gradient: float = 0.0, uniqueness: float = 0.2,
                lr_max_diff: int = 1, subpixel: bool = True, speckle_window: int = 100, speckle_range: float = 2.0,
@@ -353,6 +376,12 @@ def census_sgm(left_bins, right_bins, *, max_disp: int = 64, window: str = "9x7"
     confidence : ndarray, same shape, float32
         Only with ``return_confidence``.
 
+    Notes
+    -----
+    Each thread keeps the :class:`CensusMatcher` (and its buffers, ~14 MB at 346×260 with
+    D = 64 and 4 paths) of its last 4 settings, so that calls bin after bin do not pay for fresh
+    memory; hold a :class:`CensusMatcher` yourself to control that memory.
+
     Examples
     --------
     >>> import numpy as np
@@ -369,7 +398,7 @@ def census_sgm(left_bins, right_bins, *, max_disp: int = 64, window: str = "9x7"
                               min_texture_bits=min_texture_bits)
     left8, right8, batched = bins_as_uint8(left_bins, right_bins, times_us=times_us, window_us=window_us,
                                            representation=representation)
-    matcher = CensusMatcher(settings)
+    matcher = _cached_matcher(settings)
     disps, confs = [], []
     for a, b in zip(left8, right8):
         d, c = matcher.compute(a, b, return_confidence=True)

@@ -270,3 +270,31 @@ def test_speckle_matches_reference_on_thin_images(rng, shape):
                                np.empty(n, np.int32))
     np.testing.assert_array_equal(out, expected)
     assert removed == np.isnan(expected).sum() - np.isnan(disp).sum()
+
+
+def test_census_sgm_reuses_matchers_safely(rng):
+    # census_sgm keeps per-thread matchers: interleaved settings and shapes, and two threads at once,
+    # must give what fresh matchers give
+    from concurrent.futures import ThreadPoolExecutor
+
+    pairs = [(_texture(rng, shape), _texture(rng, shape)) for shape in ((20, 40), (24, 50), (20, 40))]
+    pairs = [(a, np.roll(a, -4, axis=1)) for a, _ in pairs]
+    kwargs = [dict(max_disp=12), dict(max_disp=12, paths=3), dict(max_disp=16, uniqueness=0.1)]
+    expected = [[CensusMatcher(CensusSettings(**kw)).compute(a, b) for a, b in pairs] for kw in kwargs]
+    for _ in range(2):
+        for i, (a, b) in enumerate(pairs):
+            for k, kw in enumerate(kwargs):
+                np.testing.assert_array_equal(census_sgm(a, b, **kw), expected[k][i])
+
+    def run(k):
+        return [census_sgm(a, b, **kwargs[k]) for a, b in pairs * 3]
+
+    import numba
+
+    if numba.threading_layer() not in ("omp", "tbb"):  # workqueue aborts on concurrent parallel launches
+        pytest.skip(f"Numba threading layer {numba.threading_layer()} is not thread-safe")
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(run, [0, 1, 0, 1]))
+    for k, result in zip([0, 1, 0, 1], results):
+        for got, want in zip(result, expected[k] * 3):
+            np.testing.assert_array_equal(got, want)
