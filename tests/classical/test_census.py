@@ -298,3 +298,19 @@ def test_census_sgm_reuses_matchers_safely(rng):
     for k, result in zip([0, 1, 0, 1], results):
         for got, want in zip(result, expected[k] * 3):
             np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("paths", [3, 4])
+@pytest.mark.parametrize("shape, max_disp", [((3, 3), 2), ((4, 9), 12), ((5, 30), 20)])  # D may exceed W
+def test_tiny_images_match_reference(rng, paths, shape, max_disp):
+    s = CensusSettings(max_disp=max_disp, window="5x5", paths=paths, P1=3, P2=30, uniqueness=0.0, lr_max_diff=1,
+                       speckle_window=0, min_texture_bits=0)
+    left, right = _texture(rng, shape), _texture(rng, shape)
+    d, c = CensusMatcher(s).compute(left, right, return_confidence=True)
+    cost = ref.cost_volume_reference(ref.census_reference(left, 5, 5, True), ref.census_reference(right, 5, 5, True),
+                                     max_disp, s.n_bits)
+    d_ref, c_ref = ref.select_reference(ref.aggregate_reference(cost, left, 3, s.p2_table(), paths), max_disp, 0.0,
+                                        1, True)
+    np.testing.assert_array_equal(np.isnan(d), np.isnan(d_ref))
+    np.testing.assert_allclose(d, d_ref, atol=1e-5)
+    np.testing.assert_allclose(c, c_ref, atol=1e-6)
