@@ -73,6 +73,15 @@ def hamming_cost_volume(codes_left, codes_right, *, max_disp: int, n_bits: int) 
     return out
 
 
+def _aligned_empty(shape: tuple[int, ...], align: int = 64) -> np.ndarray:
+    """uint16 array of ``shape`` starting on an ``align``-byte boundary (the 4-path kernel then
+    writes its sums with non-temporal stores, see ``_kernels._make_step_hv``)."""
+    n = int(np.prod(shape))
+    raw = np.empty(n + align // 2, np.uint16)
+    start = (-raw.ctypes.data % align) // 2
+    return raw[start:start + n].reshape(shape)
+
+
 @dataclass(frozen=True)
 class CensusSettings:
     """Settings of the census SGM matcher.
@@ -198,7 +207,7 @@ class CensusMatcher:
         self._codes = np.empty((2, h, w), np.uint64)  # left, right
         self._codes_l, self._codes_r = self._codes
         paths = self.settings.paths
-        self._agg = np.empty((h, w, d) if paths != 3 else (0, 0, 0), np.uint16)  # 3 paths: made by aggregate()
+        self._agg = _aligned_empty((h, w, d) if paths != 3 else (0, 0, 0))  # 3 paths: made by aggregate()
         if paths in (3, 4):  # costs are computed row by row inside the kernels
             self._paths = np.empty((2, 2, w, d + 3), np.uint16)
         else:
@@ -261,7 +270,7 @@ class CensusMatcher:
         self._census(left, right)
         if self.settings.paths == 3:
             if self._agg.shape != left.shape + (self.settings.max_disp,):
-                self._agg = np.empty(left.shape + (self.settings.max_disp,), np.uint16)
+                self._agg = _aligned_empty(left.shape + (self.settings.max_disp,))
             self._sgm3(left)
         elif self.settings.paths == 4:
             self._sgm4(left)

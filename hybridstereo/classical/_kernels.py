@@ -69,9 +69,13 @@ class _Lanes:
             out.append(v if v.type.element == self.u16 else self.b.zext(v, ir.VectorType(self.u16, k)))
         return out
 
-    def store(self, vecs, name, offset=0):
+    def store(self, vecs, name, offset=0, streaming=False):
+        """Store D lanes; ``streaming``: non-temporal stores (no read of the lines first, the data
+        skips the caches), for a caller that guarantees 32-byte aligned chunks."""
         for (o, k), v in zip(self.chunks, vecs):
-            self.b.store(v, self._ptr(name, offset + o, k), align=1)
+            inst = self.b.store(v, self._ptr(name, offset + o, k), align=32 if streaming else 1)
+            if streaming:
+                inst.set_metadata("nontemporal", self.b.module.add_metadata([ir.Constant(ir.IntType(32), 1)]))
 
     def load_scalar(self, name, index):
         return self.b.load(self._ptr(name, index), align=2)
@@ -186,28 +190,51 @@ _vector_step_set = _make_vector_step("set")
 _vector_step_sum = _make_vector_step("sum")  # (cost, prev, cur, src, dst, p1, p2, d_hi, d_lo)
 
 
-@intrinsic
-def _vector_step_hv(typingctx, cost, prev_h, cur_h, hsum, prev_v, cur_v, agg, p1, p2_h, p2_v, d_hi, d_lo):
-    """A right→left step and the vertical step of the same pixel, in LLVM IR.
+def _make_step_hv(streaming: bool):
+    """The right→left step and the vertical step of one pixel, in LLVM IR (see ``_vector_step_hv``).
 
-    ``agg[d] = hsum[d]`` (the left→right path) + both new path costs, with the costs
-    loaded once and the sum of the two horizontal paths never stored. Returns nothing.
+    ``streaming`` stores ``agg`` with non-temporal stores: the 4-path matcher writes its
+    [H, W, D] sums once and reads them back a half-sweep later, so bringing each line into the
+    cache first only doubles the memory traffic. Valid only for D % 16 == 0 and a 32-byte
+    aligned ``agg`` (every chunk then is), and the writes must be fenced (:func:`_store_fence`)
+    before another thread reads them.
     """
 
+    def step(typingctx, cost, prev_h, cur_h, hsum, prev_v, cur_v, agg, p1, p2_h, p2_v, d_hi, d_lo):
+        def codegen(context, builder, sig, args):
+            n = _tag_count(sig.args[-2], sig.args[-1])
+            names = ("cost", "prev_h", "cur_h", "hsum", "prev_v", "cur_v", "agg")
+            lanes = _Lanes(context, builder, sig, args, names, n)
+            q1, q2h, q2v = (context.cast(builder, args[k], sig.args[k], types.uint16) for k in (7, 8, 9))
+            cost_v = lanes.load("cost")
+            v_h = _path_ir(lanes, q1, q2h, "prev_h", "cur_h", cost_v)
+            lanes.store_scalar(lanes.min_all(v_h), "cur_h", n + 2)
+            v_v = _path_ir(lanes, q1, q2v, "prev_v", "cur_v", cost_v)
+            lanes.store_scalar(lanes.min_all(v_v), "cur_v", n + 2)
+            lanes.store(lanes.add(lanes.add(lanes.load("hsum"), v_h), v_v), "agg", streaming=streaming)
+            return context.get_dummy_value()
+
+        return types.none(cost, prev_h, cur_h, hsum, prev_v, cur_v, agg, p1, p2_h, p2_v, d_hi, d_lo), codegen
+
+    return intrinsic(step)
+
+
+# A right→left step and the vertical step of the same pixel: ``agg[d] = hsum[d]`` (the left→right
+# path) + both new path costs, with the costs loaded once and the sum of the two horizontal paths
+# never stored. (cost, prev_h, cur_h, hsum, prev_v, cur_v, agg, p1, p2_h, p2_v, d_hi, d_lo)
+_vector_step_hv = _make_step_hv(False)
+_vector_step_hv_streaming = _make_step_hv(True)
+
+
+@intrinsic
+def _store_fence(typingctx):
+    """A full memory fence (MFENCE on x86): orders the non-temporal stores before what follows."""
+
     def codegen(context, builder, sig, args):
-        n = _tag_count(sig.args[-2], sig.args[-1])
-        lanes = _Lanes(context, builder, sig, args, ("cost", "prev_h", "cur_h", "hsum", "prev_v", "cur_v", "agg"), n)
-        q1, q2h, q2v = (context.cast(builder, args[k], sig.args[k], types.uint16) for k in (7, 8, 9))
-        cost = lanes.load("cost")
-        v_h = _path_ir(lanes, q1, q2h, "prev_h", "cur_h", cost)
-        lanes.store_scalar(lanes.min_all(v_h), "cur_h", n + 2)
-        v_v = _path_ir(lanes, q1, q2v, "prev_v", "cur_v", cost)
-        lanes.store_scalar(lanes.min_all(v_v), "cur_v", n + 2)
-        lanes.store(lanes.add(lanes.add(lanes.load("hsum"), v_h), v_v), "agg")
+        builder.fence("seq_cst")
         return context.get_dummy_value()
 
-    sig = types.none(cost, prev_h, cur_h, hsum, prev_v, cur_v, agg, p1, p2_h, p2_v, d_hi, d_lo)
-    return sig, codegen
+    return types.none(), codegen
 
 
 def _select_ir(lanes, f, x):
@@ -656,6 +683,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
     prev = np.empty((_ROWS, n_disp + 3), np.uint16)
     cur = np.empty((_ROWS, n_disp + 3), np.uint16)
     vs = state[part]
+    streaming = n_disp % 16 == 0 and agg.ctypes.data % 32 == 0  # see _make_step_hv
     for x in range(w):
         _reset_path(vs[0, x], n_disp)
         _reset_path(vs[1, x], n_disp)
@@ -684,9 +712,15 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
                 yp = np.uint64(y_first + step * (i - 1))
                 p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
                 p2_v = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                _vector_step_hv(cost[r, x], prev[r], cur[r], hsum[r, x], vs[i % 2, x], vs[1 - i % 2, x], agg[y, x], p1,
-                                p2, p2_v, d_hi, d_lo)
+                if streaming:
+                    _vector_step_hv_streaming(cost[r, x], prev[r], cur[r], hsum[r, x], vs[i % 2, x],
+                                              vs[1 - i % 2, x], agg[y, x], p1, p2, p2_v, d_hi, d_lo)
+                else:
+                    _vector_step_hv(cost[r, x], prev[r], cur[r], hsum[r, x], vs[i % 2, x], vs[1 - i % 2, x],
+                                    agg[y, x], p1, p2, p2_v, d_hi, d_lo)
             prev, cur = cur, prev
+    if streaming:
+        _store_fence()
 
 
 @nb.njit(cache=True)
