@@ -233,7 +233,7 @@ def test_fused_three_path_matcher_with_speckle_matches_reference(rng, threads, h
     # census, SGM, selection and speckle run in one parallel region: compare with the reference chain
     import numba
 
-    s = CensusSettings(max_disp=10, window="7x7", paths=3, P1=4, P2=40, uniqueness=0.05, lr_max_diff=1,
+    s = CensusSettings(max_disp=12, window="7x7", paths=3, P1=4, P2=40, uniqueness=0.05, lr_max_diff=1,
                        speckle_window=12, speckle_range=0.05, min_texture_bits=2)
     left = _texture(rng, (height, 37), levels=4)  # few levels: flat windows, ties and small regions
     right = np.roll(left, -2, axis=1)
@@ -244,8 +244,8 @@ def test_fused_three_path_matcher_with_speckle_matches_reference(rng, threads, h
     finally:
         numba.set_num_threads(old)
     cl = ref.census_reference(left, 7, 7, True)
-    cost = ref.cost_volume_reference(cl, ref.census_reference(right, 7, 7, True), 10, s.n_bits)
-    d_ref, c_ref = ref.select_reference(ref.aggregate_reference(cost, left, 4, s.p2_table(), 3), 10, 0.05, 1, True)
+    cost = ref.cost_volume_reference(cl, ref.census_reference(right, 7, 7, True), 12, s.n_bits)
+    d_ref, c_ref = ref.select_reference(ref.aggregate_reference(cost, left, 4, s.p2_table(), 3), 12, 0.05, 1, True)
     flat = np.bitwise_count(cl) < 2
     d_ref[flat] = np.nan
     before = np.isfinite(d_ref).sum()
@@ -279,7 +279,7 @@ def test_census_sgm_reuses_matchers_safely(rng):
 
     pairs = [(_texture(rng, shape), _texture(rng, shape)) for shape in ((20, 40), (24, 50), (20, 40))]
     pairs = [(a, np.roll(a, -4, axis=1)) for a, _ in pairs]
-    kwargs = [dict(max_disp=12), dict(max_disp=12, paths=3), dict(max_disp=16, uniqueness=0.1)]
+    kwargs = [dict(max_disp=12), dict(max_disp=12, paths=3), dict(max_disp=8, uniqueness=0.1)]
     expected = [[CensusMatcher(CensusSettings(**kw)).compute(a, b) for a, b in pairs] for kw in kwargs]
     for _ in range(2):
         for i, (a, b) in enumerate(pairs):
@@ -301,7 +301,8 @@ def test_census_sgm_reuses_matchers_safely(rng):
 
 
 @pytest.mark.parametrize("paths", [3, 4])
-@pytest.mark.parametrize("shape, max_disp", [((3, 3), 2), ((4, 9), 12), ((5, 30), 20)])  # D may exceed W
+@pytest.mark.parametrize("shape, max_disp", [((3, 3), 8), ((4, 9), 12), ((5, 30), 20)])  # D may exceed W; D values
+# that other tests compile too (each D is a compiled kernel of its own)
 def test_tiny_images_match_reference(rng, paths, shape, max_disp):
     s = CensusSettings(max_disp=max_disp, window="5x5", paths=paths, P1=3, P2=30, uniqueness=0.0, lr_max_diff=1,
                        speckle_window=0, min_texture_bits=0)
