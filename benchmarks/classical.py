@@ -110,10 +110,10 @@ def speed(left8: np.ndarray, right8: np.ndarray, repeats: int) -> None:
 
     print(f"\n== speed: ms per pair, {left8.shape[1]}x{left8.shape[0]}, warm median (best) over {repeats} rounds "
           "of 3 back-to-back calls, and the cold first call of each round; census3 = 3 paths, census4 = 4 paths "
-          f"(default); OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}, "
-          f"Numba threading layer {numba.config.THREADING_LAYER}")
+          f"(default); OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}")
     names = ("SGBM", "3WAY", "HH", "census3", "census4")
-    print(f"{'D':>4} {'thr':>3} | " + " ".join(f"{n:>15}" for n in names) + " | c3/3WAY c4/3WAY | cold: 3WAY census3 ratio")
+    print(f"{'D':>4} {'thr':>3} | " + " ".join(f"{n:>15}" for n in names)
+          + " | c3/3WAY c4/3WAY | cold: 3WAY census3 ratio")
     for max_disp in (64, 96, 192):
         census = {f"census{p}": CensusMatcher(census_settings(max_disp, paths=p)) for p in (3, 4)}
         cv = opencv_matchers(max_disp)
@@ -126,6 +126,7 @@ def speed(left8: np.ndarray, right8: np.ndarray, repeats: int) -> None:
             ratios = f"{res['census3'][0] / res['3WAY'][0]:7.2f} {res['census4'][0] / res['3WAY'][0]:7.2f}"
             cold = f"{res['3WAY'][2]:10.2f} {res['census3'][2]:7.2f} {res['census3'][2] / res['3WAY'][2]:5.2f}"
             print(f"{max_disp:4d} {threads:3d} | {cols} | {ratios} | {cold}")
+    print(f"Numba threading layer: {numba.threading_layer()}")
 
 
 def score(pred, gt) -> str:

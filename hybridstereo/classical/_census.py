@@ -357,7 +357,8 @@ def _cached_matcher(settings: CensusSettings) -> CensusMatcher:
 def census_sgm(left_bins, right_bins, *, max_disp: int = 64, window: str = "9x7", reference: str = "mean",
                paths: int = 4, P1: int = 7, P2: int = 84, p2_gradient: float = 0.0, uniqueness: float = 0.2,
                lr_max_diff: int = 1, subpixel: bool = True, speckle_window: int = 100, speckle_range: float = 2.0,
-               min_texture_bits: int = 1, return_confidence: bool = False, times_us=None, window_us=None, representation: str = "count"):
+               min_texture_bits: int = 1, return_confidence: bool = False, times_us=None, window_us=None,
+               representation: str = "count"):
     """Census SGM disparity of single-channel bins or event streams.
 
     Parameters

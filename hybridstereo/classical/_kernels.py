@@ -191,7 +191,7 @@ _vector_step_sum = _make_vector_step("sum")  # (cost, prev, cur, src, dst, p1, p
 
 
 def _make_step_hv(streaming: bool):
-    """The right→left step and the vertical step of one pixel, in LLVM IR (see ``_vector_step_hv``).
+    """The right→left step and the vertical step of one pixel, in LLVM IR (the comment above ``_vector_step_hv``).
 
     ``streaming`` stores ``agg`` with non-temporal stores: the 4-path matcher writes its
     [H, W, D] sums once and reads them back a half-sweep later, so bringing each line into the
