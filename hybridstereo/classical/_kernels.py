@@ -663,6 +663,60 @@ def _select_row(fins, codes, d_hi, d_lo, rcost, rdisp, best_d, uniqueness, subpi
     _row_checks(codes, best_d, rdisp, lr_max_diff, min_bits, drow, crow_conf)
 
 
+@nb.njit(cache=True, inline="always")
+def _first_half_sweep(part, h):
+    """(rows, step, first row) of ``part``'s first sweep: 0 down the top ``(H + 1) // 2`` rows, 1 up the rest."""
+    half = (h + 1) // 2
+    return (half, 1, 0) if part == 0 else (h - half, -1, h - 1)
+
+
+@nb.njit(cache=True)
+def _group_paths(cl, cr, img, y_first, step, i0, rows, d_hi, d_lo, n_bits, p1, p2_lut, vs, rev, cost, prev, cur,
+                 sums, agg, to_agg, streaming):
+    """Costs and the first three paths of the ``rows`` rows ``y_first + step · (i0 + r)`` of a half-sweep.
+
+    The rows' costs go into ``cost[r]`` and their left→right paths into ``sums[r]`` (the rows
+    advance together, so that the independent recurrences overlap); then the right→left paths
+    and the vertical path ``vs`` (row r reads what r - 1 wrote) are added: the three-path sums
+    land in ``agg[y]`` (``to_agg``; non-temporal stores with ``streaming``) or back in
+    ``sums[r]``. ``rev``, ``cost``, ``prev``, ``cur`` are scratch (see :func:`_sgm4_first`).
+    """
+    n_disp = _tag_disparities(d_hi, d_lo)
+    w = img.shape[1]
+    for r in range(rows):
+        _cost_row_rev(cl, cr, y_first + step * (i0 + r), n_disp, n_bits, rev, cost[r])
+        _reset_path(prev[r], n_disp)
+        _reset_path(cur[r], n_disp)
+    for xs in range(w):
+        x = np.uint64(xs)
+        for r in range(rows):
+            y = np.uint64(y_first + step * (i0 + r))
+            p2 = p2_lut[0] if xs == 0 else _p2_at(img, y, x, y, np.uint64(xs - 1), p2_lut)
+            _vector_step_set(cost[r, x], prev[r], cur[r], sums[r, x], p1, p2, d_hi, d_lo)
+        prev, cur = cur, prev
+    for r in range(rows):
+        _reset_path(prev[r], n_disp)
+    for j in range(w):
+        xs = w - 1 - j
+        x = np.uint64(xs)
+        for r in range(rows):
+            i = i0 + r
+            y = np.uint64(y_first + step * i)
+            yp = np.uint64(y_first + step * (i - 1))
+            p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
+            p2_v = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
+            if not to_agg:
+                _vector_step_hv(cost[r, x], prev[r], cur[r], sums[r, x], vs[i % 2, x], vs[1 - i % 2, x], sums[r, x],
+                                p1, p2, p2_v, d_hi, d_lo)
+            elif streaming:
+                _vector_step_hv_streaming(cost[r, x], prev[r], cur[r], sums[r, x], vs[i % 2, x], vs[1 - i % 2, x],
+                                          agg[y, x], p1, p2, p2_v, d_hi, d_lo)
+            else:
+                _vector_step_hv(cost[r, x], prev[r], cur[r], sums[r, x], vs[i % 2, x], vs[1 - i % 2, x], agg[y, x],
+                                p1, p2, p2_v, d_hi, d_lo)
+        prev, cur = cur, prev
+
+
 @nb.njit(cache=True)
 def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
     """First half-sweep: rows top→middle (``part`` 0) or bottom→middle (1).
@@ -673,10 +727,7 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
     """
     n_disp = _tag_disparities(d_hi, d_lo)  # a compile-time constant: see sgm4_kernel
     h, w = img.shape
-    half = (h + 1) // 2
-    n_rows = half if part == 0 else h - half
-    step = 1 if part == 0 else -1
-    y_first = 0 if part == 0 else h - 1
+    n_rows, step, y_first = _first_half_sweep(part, h)
     rev = np.empty(w, np.uint64)
     hsum = np.empty((_ROWS, w, n_disp), np.uint16)
     cost = np.empty((_ROWS, w, n_disp), np.uint8)
@@ -688,37 +739,8 @@ def _sgm4_first(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, agg, state):
         _reset_path(vs[0, x], n_disp)
         _reset_path(vs[1, x], n_disp)
     for i0 in range(0, n_rows, _ROWS):
-        rows = min(_ROWS, n_rows - i0)
-        for r in range(rows):
-            y = y_first + step * (i0 + r)
-            _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, cost[r])
-            _reset_path(prev[r], n_disp)
-            _reset_path(cur[r], n_disp)
-        for xs in range(w):
-            x = np.uint64(xs)
-            for r in range(rows):
-                y = np.uint64(y_first + step * (i0 + r))
-                p2 = p2_lut[0] if xs == 0 else _p2_at(img, y, x, y, np.uint64(xs - 1), p2_lut)
-                _vector_step_set(cost[r, x], prev[r], cur[r], hsum[r, x], p1, p2, d_hi, d_lo)
-            prev, cur = cur, prev
-        for r in range(rows):
-            _reset_path(prev[r], n_disp)
-        for j in range(w):  # right→left, and the vertical path of each row (row r reads what r - 1 wrote)
-            xs = w - 1 - j
-            x = np.uint64(xs)
-            for r in range(rows):
-                i = i0 + r
-                y = np.uint64(y_first + step * i)
-                yp = np.uint64(y_first + step * (i - 1))
-                p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
-                p2_v = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                if streaming:
-                    _vector_step_hv_streaming(cost[r, x], prev[r], cur[r], hsum[r, x], vs[i % 2, x],
-                                              vs[1 - i % 2, x], agg[y, x], p1, p2, p2_v, d_hi, d_lo)
-                else:
-                    _vector_step_hv(cost[r, x], prev[r], cur[r], hsum[r, x], vs[i % 2, x], vs[1 - i % 2, x],
-                                    agg[y, x], p1, p2, p2_v, d_hi, d_lo)
-            prev, cur = cur, prev
+        _group_paths(cl, cr, img, y_first, step, i0, min(_ROWS, n_rows - i0), d_hi, d_lo, n_bits, p1, p2_lut, vs,
+                     rev, cost, prev, cur, hsum, agg, True, streaming)
     if streaming:
         _store_fence()
 
@@ -818,10 +840,7 @@ def _sgm3_part(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, select,
     """
     n_disp = _tag_disparities(d_hi, d_lo)  # a compile-time constant: see sgm4_kernel
     h, w = img.shape
-    half = (h + 1) // 2
-    n_rows = half if part == 0 else h - half
-    step = 1 if part == 0 else -1
-    y_first = 0 if part == 0 else h - 1
+    n_rows, step, y_first = _first_half_sweep(part, h)
     rev = np.empty(w, np.uint64)
     fins = np.empty((_ROWS, w, n_disp), np.uint16)
     cost = np.empty((_ROWS, w, n_disp), np.uint8)
@@ -836,32 +855,8 @@ def _sgm3_part(part, cl, cr, img, d_hi, d_lo, n_bits, p1, p2_lut, state, select,
         _reset_path(vs[1, x], n_disp)
     for i0 in range(0, n_rows, _ROWS):
         rows = min(_ROWS, n_rows - i0)
-        for r in range(rows):
-            y = y_first + step * (i0 + r)
-            _cost_row_rev(cl, cr, y, n_disp, n_bits, rev, cost[r])
-            _reset_path(prev[r], n_disp)
-            _reset_path(cur[r], n_disp)
-        for xs in range(w):
-            x = np.uint64(xs)
-            for r in range(rows):
-                y = np.uint64(y_first + step * (i0 + r))
-                p2 = p2_lut[0] if xs == 0 else _p2_at(img, y, x, y, np.uint64(xs - 1), p2_lut)
-                _vector_step_set(cost[r, x], prev[r], cur[r], fins[r, x], p1, p2, d_hi, d_lo)
-            prev, cur = cur, prev
-        for r in range(rows):
-            _reset_path(prev[r], n_disp)
-        for j in range(w):  # right→left, and the vertical path of each row (row r reads what r - 1 wrote)
-            xs = w - 1 - j
-            x = np.uint64(xs)
-            for r in range(rows):
-                i = i0 + r
-                y = np.uint64(y_first + step * i)
-                yp = np.uint64(y_first + step * (i - 1))
-                p2 = p2_lut[0] if j == 0 else _p2_at(img, y, x, y, np.uint64(xs + 1), p2_lut)
-                p2_v = p2_lut[0] if i == 0 else _p2_at(img, y, x, yp, x, p2_lut)
-                _vector_step_hv(cost[r, x], prev[r], cur[r], fins[r, x], vs[i % 2, x], vs[1 - i % 2, x], fins[r, x],
-                                p1, p2, p2_v, d_hi, d_lo)
-            prev, cur = cur, prev
+        _group_paths(cl, cr, img, y_first, step, i0, rows, d_hi, d_lo, n_bits, p1, p2_lut, vs, rev, cost, prev, cur,
+                     fins, fins, False, False)
         for r in range(rows):
             y = y_first + step * (i0 + r)
             if select:
