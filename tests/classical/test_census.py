@@ -1,5 +1,7 @@
 """Census SGM matcher: kernels against the NumPy references, known answers, input checks."""
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,19 @@ from hybridstereo.classical._census import WINDOWS
 
 def _texture(rng, shape, levels=255):
     return (rng.random(shape) * levels).astype(np.uint8)
+
+
+@contextlib.contextmanager
+def _numba_threads(threads):
+    """Run the block with ``threads`` Numba threads (at most what the process has), then restore."""
+    import numba
+
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
 
 
 @pytest.mark.parametrize("window", sorted(WINDOWS))
@@ -76,19 +91,13 @@ def test_selection_matches_reference(rng, lr):
 @pytest.mark.parametrize("paths", [3, 4, _EIGHT_PATHS_SLOW])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_full_matcher_matches_reference_pipeline(rng, paths, threads):
-    import numba
-
     s = CensusSettings(max_disp=12, window="7x7", paths=paths, P1=4, P2=50, p2_gradient=10.0, uniqueness=0.05,
                        lr_max_diff=1, speckle_window=0, min_texture_bits=0)
     left = _texture(rng, (14, 33))
     right = np.roll(left, -3, axis=1)
     right[:, -3:] = _texture(rng, (14, 3))
-    old = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    try:
+    with _numba_threads(threads):
         d, c = CensusMatcher(s).compute(left, right, return_confidence=True)
-    finally:
-        numba.set_num_threads(old)
     cost = ref.cost_volume_reference(ref.census_reference(left, 7, 7, True), ref.census_reference(right, 7, 7, True),
                                      12, s.n_bits)
     agg = ref.aggregate_reference(cost, left, 4, s.p2_table(), paths)
@@ -101,20 +110,14 @@ def test_full_matcher_matches_reference_pipeline(rng, paths, threads):
 @pytest.mark.parametrize("levels, max_size", [(4, 6), (2, 40), (2, 400)])  # 2 levels: regions across the seam
 @pytest.mark.parametrize("threads", [1, 2])
 def test_speckle_matches_reference(rng, levels, max_size, threads):
-    import numba
-
     disp = rng.integers(0, levels, (21, 25)).astype(np.float32)
     disp[rng.random((21, 25)) < 0.2] = np.nan
     expected = ref.speckle_reference(disp, max_size, 0.0)
     out = disp.copy()
     conf = np.ones_like(disp)
-    old = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    try:
+    with _numba_threads(threads):
         removed = K.speckle_kernel(out, conf, max_size, np.float32(0.0), np.empty(525, np.int32),
                                    np.empty(525, np.int32))
-    finally:
-        numba.set_num_threads(old)
     np.testing.assert_array_equal(out, expected)
     assert removed == np.isnan(expected).sum() - np.isnan(disp).sum() > 0
     np.testing.assert_array_equal(conf == 0, np.isnan(expected) & ~np.isnan(disp))  # conf cleared where removed
@@ -231,18 +234,12 @@ def test_matcher_matches_reference_for_other_d(rng, paths, max_disp, p2_gradient
 @pytest.mark.parametrize("height", [23, 24])  # odd: the two parts differ by a row
 def test_fused_three_path_matcher_with_speckle_matches_reference(rng, threads, height):
     # census, SGM, selection and speckle run in one parallel region: compare with the reference chain
-    import numba
-
     s = CensusSettings(max_disp=12, window="7x7", paths=3, P1=4, P2=40, uniqueness=0.05, lr_max_diff=1,
                        speckle_window=12, speckle_range=0.05, min_texture_bits=2)
     left = _texture(rng, (height, 37), levels=4)  # few levels: flat windows, ties and small regions
     right = np.roll(left, -2, axis=1)
-    old = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    try:
+    with _numba_threads(threads):
         d, c = CensusMatcher(s).compute(left, right, return_confidence=True)
-    finally:
-        numba.set_num_threads(old)
     cl = ref.census_reference(left, 7, 7, True)
     cost = ref.cost_volume_reference(cl, ref.census_reference(right, 7, 7, True), 12, s.n_bits)
     d_ref, c_ref = ref.select_reference(ref.aggregate_reference(cost, left, 4, s.p2_table(), 3), 12, 0.05, 1, True)
@@ -275,7 +272,12 @@ def test_speckle_matches_reference_on_thin_images(rng, shape):
 def test_census_sgm_reuses_matchers_safely(rng):
     # census_sgm keeps per-thread matchers: interleaved settings and shapes, and two threads at once,
     # must give what fresh matchers give
+    import threading
     from concurrent.futures import ThreadPoolExecutor
+
+    import numba
+
+    from hybridstereo.classical._census import _cached_matcher
 
     pairs = [(_texture(rng, shape), _texture(rng, shape)) for shape in ((20, 40), (24, 50), (20, 40))]
     pairs = [(a, np.roll(a, -4, axis=1)) for a, _ in pairs]
@@ -286,13 +288,27 @@ def test_census_sgm_reuses_matchers_safely(rng):
             for k, kw in enumerate(kwargs):
                 np.testing.assert_array_equal(census_sgm(a, b, **kw), expected[k][i])
 
+    settings = CensusSettings(max_disp=12)
+    other = []
+    worker = threading.Thread(target=lambda: other.append(_cached_matcher(settings)))
+    worker.start()
+    worker.join()
+    assert other[0] is not _cached_matcher(settings) and _cached_matcher(settings) is _cached_matcher(settings)
+
+    # Numba's workqueue layer aborts on parallel launches from two threads at once (omp and tbb do not):
+    # there the two workers take turns per call, which still interleaves their cached matchers
+    turns = threading.Lock() if numba.threading_layer() not in ("omp", "tbb") else None
+
     def run(k):
-        return [census_sgm(a, b, **kwargs[k]) for a, b in pairs * 3]
+        out = []
+        for a, b in pairs * 3:
+            if turns is None:
+                out.append(census_sgm(a, b, **kwargs[k]))
+            else:
+                with turns:
+                    out.append(census_sgm(a, b, **kwargs[k]))
+        return out
 
-    import numba
-
-    if numba.threading_layer() not in ("omp", "tbb"):  # workqueue aborts on concurrent parallel launches
-        pytest.skip(f"Numba threading layer {numba.threading_layer()} is not thread-safe")
     with ThreadPoolExecutor(2) as pool:
         results = list(pool.map(run, [0, 1, 0, 1]))
     for k, result in zip([0, 1, 0, 1], results):
