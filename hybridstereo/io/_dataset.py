@@ -92,11 +92,35 @@ def read_disparity_png(path) -> np.ndarray:
     return png_array_to_disparity(arr)
 
 
+def present(path) -> bool:
+    """True for a regular file (or a link to one), False when nothing is there.
+
+    Anything else at ``path`` (a folder, a dangling link, a link loop) raises
+    :class:`RecordingError`: it would otherwise read as "no labels" or "no camera".
+    """
+    p = Path(path)
+    if p.is_file():
+        return True
+    if not os.path.lexists(p):
+        return False
+    kind = "a folder" if p.is_dir() else "a dangling or looping symbolic link" if p.is_symlink() else "not a regular file"
+    raise RecordingError(f"{where(path)}expected a file, found {kind}")
+
+
 def _read_timestamps(path) -> np.ndarray:
-    if not Path(path).is_file():
+    """Integer µs timestamps, one a line (``#`` comments and blank lines skipped), non-decreasing."""
+    if not present(path):
         raise RecordingError(f"{where(path)}missing timestamps file")
+    try:
+        text = Path(path).read_bytes().decode("ascii")
+    except UnicodeDecodeError as exc:
+        line = Path(path).read_bytes()[:exc.start].count(b"\n") + 1
+        raise RecordingError(f"{where(path)}line {line} has a non-ASCII byte (0x{exc.object[exc.start]:02x}); "
+                             "expected integer µs timestamps") from None
+    except OSError as exc:
+        raise RecordingError(f"{where(path)}cannot read: {exc}") from None
     values = []
-    for k, line in enumerate(Path(path).read_text().splitlines()):
+    for k, line in enumerate(text.splitlines()):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -364,7 +388,7 @@ class Sequence(Recording):
         self._root = root
         meta_path = root / "meta.json"
         self._meta = {}
-        if meta_path.is_file():
+        if present(meta_path):
             try:
                 self._meta = json.loads(meta_path.read_text())
             except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -372,14 +396,14 @@ class Sequence(Recording):
             if not isinstance(self._meta, dict):
                 raise RecordingError(f"{where(meta_path)}must hold a JSON object")
         calib_path = root / "calibration" / "cam_to_cam.yaml"
-        self._calibration = _load_calibration(calib_path) if calib_path.is_file() else None
+        self._calibration = _load_calibration(calib_path) if present(calib_path) else None
         stored, stored_from = None, "the file"
         if "width" in self._meta and "height" in self._meta:
             stored = (self._meta["width"], self._meta["height"])
             stored_from = str(meta_path)
         elif _calibration_size(self._calibration) is not None:
             stored, stored_from = _calibration_size(self._calibration), str(calib_path)
-        cams = [c for c in CAMERAS if (root / "events" / c / "events.h5").exists()]
+        cams = [c for c in CAMERAS if present(root / "events" / c / "events.h5")]
         if not cams:
             raise RecordingError(f"{where(root)}no events/left/events.h5 or events/right/events.h5")
         sources = []
@@ -393,7 +417,7 @@ class Sequence(Recording):
             raise
         super().__init__(root, sources, format="sequence")
         disp_ts = root / "disparity" / "timestamps.txt"
-        self._label_abs = _read_timestamps(disp_ts) if disp_ts.is_file() else np.empty(0, dtype=np.int64)
+        self._label_abs = _read_timestamps(disp_ts) if present(disp_ts) else np.empty(0, dtype=np.int64)
         for i in range(self._label_abs.size):
             p = self._disparity_path(i)
             if not p.is_file():
@@ -438,9 +462,9 @@ class Sequence(Recording):
         camera = self.resolve_camera(camera)
         folder = self._root / "images" / camera
         ts = folder / "timestamps.txt"
-        if not ts.is_file():
+        if not present(ts):
             ts = self._root / "images" / "timestamps.txt"  # DSEC keeps one file for both cameras
-        if not folder.is_dir() or not ts.is_file():
+        if not folder.is_dir() or not present(ts):
             return []
         times = _read_timestamps(ts) - np.int64(self.t_offset_us)
         cv2 = _cv2()

@@ -22,14 +22,19 @@ import numpy as np
 
 from ..events import EVENT_DTYPE, EventStream
 from ._errors import RecordingError, where
-from ._recording import (CameraSource, Recording, check_sensor_size, resolve_sensor_size, validate_events,
-                         validate_fields)
+from ._recording import (CameraSource, Recording, check_sensor_size, check_time_base, resolve_sensor_size,
+                         validate_events, validate_fields)
 
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 _UINT32_SPAN = 2**32
 #: Events per HDF5 chunk of the writer: small enough that a 50 ms window decompresses little.
 DEFAULT_CHUNK_EVENTS = 1 << 16
 COMPRESSIONS = (None, "blosc", "zstd", "gzip", "lzf")
+#: Largest decompressed/stored size ratio of one HDF5 filter (by filter id): deflate's format limit is
+#: 1032:1, LZF's about 88:1 (measured on zeros); zstd and Blosc (zstd inside) reach ~32 000:1 on
+#: zeros, so they and any unknown filter get 2^16.
+_FILTER_RATIO = {1: 1032, 32000: 128}
+_DEFAULT_FILTER_RATIO = 1 << 16
 
 
 def _h5py():
@@ -87,6 +92,26 @@ def _compression_kwargs(compression):
     if compression == "zstd":
         return dict(hdf5plugin.Zstd(clevel=3))
     return dict(hdf5plugin.Blosc(cname="zstd", clevel=3, shuffle=hdf5plugin.Blosc.SHUFFLE))
+
+
+def check_declared_size(dataset, path) -> None:
+    """Raise :class:`RecordingError` when ``dataset`` declares more bytes than the file can hold.
+
+    The bound is the bytes stored for the dataset (at most the file size) times the
+    largest expansion ratio of its filters (1 without filters), so a damaged shape
+    cannot make a reader allocate gigabytes from a small file.
+    """
+    declared = int(np.prod(dataset.shape, dtype=object)) * dataset.dtype.itemsize
+    stored = min(int(dataset.id.get_storage_size()), os.path.getsize(path))
+    plist = dataset.id.get_create_plist()
+    ratio = 1
+    for k in range(plist.get_nfilters()):
+        ratio *= _FILTER_RATIO.get(plist.get_filter(k)[0], _DEFAULT_FILTER_RATIO)
+    if declared > stored * ratio:
+        raise RecordingError(
+            f"{where(path)}{dataset.name} declares shape {dataset.shape} ({declared} bytes) but the file stores "
+            f"{stored} bytes for it (at most {stored * ratio} bytes decompressed); the file is truncated or corrupted"
+        )
 
 
 def _int_field(values: np.ndarray, field: str, lo: int, hi: int, path, camera, index_offset: int) -> np.ndarray:
@@ -155,18 +180,33 @@ class DsecH5Source(CameraSource):
         for k, d in ds.items():
             if d.shape[0] != n:
                 raise RecordingError(f"{where(path)}/events/{k} has {d.shape[0]} values but /events/x has {n}")
+            check_declared_size(d, path)
         self._ds, self._n = ds, n
+        self._t_first = self._t_last = None
+        if n:
+            self._t_first, self._t_last = int(self._read(ds["t"], 0)), int(self._read(ds["t"], n - 1))
+            if self._t_first < 0:
+                raise RecordingError(f"{where(path)}/events/t[0] = {self._t_first} is negative; DSEC stores "
+                                     "t ≥ 0 relative to /t_offset")
         self.t_offset_us = 0
         if "t_offset" in f:
             d = f["t_offset"]
             if not hasattr(d, "shape") or d.size != 1 or d.dtype.kind not in "iu":
                 raise RecordingError(f"{where(path)}/t_offset must be one integer (µs), found {d}")
             self.t_offset_us = int(np.asarray(d[()]).reshape(-1)[0])
+        if n:
+            check_time_base(path, self.name, self.t_offset_us, self._t_first, self._t_last, "/t_offset")
         self._ms = None
         if "ms_to_idx" in f:
             d = f["ms_to_idx"]
             if not hasattr(d, "shape") or len(d.shape) != 1 or d.dtype.kind not in "iu" or d.shape[0] == 0:
                 raise RecordingError(f"{where(path)}/ms_to_idx must be a non-empty 1-D integer dataset, found {d}")
+            most = (self._t_last // 1000 if n else 0) + 2
+            if d.shape[0] > most:
+                raise RecordingError(
+                    f"{where(path)}/ms_to_idx declares {d.shape[0]} entries but the last event (t = {self._t_last} µs) "
+                    f"needs at most {most}; the index is corrupted"
+                )
             ms = self._read(d, slice(None)).astype(np.int64)
             bad = np.flatnonzero((ms < 0) | (ms > n))
             if bad.size:
@@ -227,9 +267,11 @@ class DsecH5Source(CameraSource):
 
     def read(self, start, end):
         n = self._n
-        start = 0 if start is None else max(int(start), 0)
-        end = _UINT32_SPAN if end is None else min(int(end), _UINT32_SPAN)
-        if end <= start or n == 0:
+        if n == 0:
+            return np.empty(0, dtype=EVENT_DTYPE)
+        start = 0 if start is None else max(int(start), 0)  # no event has t < 0 (checked when opened)
+        end = self._t_last + 1 if end is None else min(int(end), self._t_last + 1)
+        if end <= start:
             return np.empty(0, dtype=EVENT_DTYPE)
         a, b = self._bounds(start, end)
         lo, hi = max(a - 1, 0), min(b + 1, n)
@@ -246,8 +288,9 @@ class DsecH5Source(CameraSource):
                 v = _int_field(v, k, 0, 1 if k == "p" else 65535, self.path, self.name, i0)
             fields[k] = v
         t = t_block[i0 - lo:i1 - lo]
-        if t.size and t[0] < 0:
-            raise RecordingError(f"{where(self.path)}camera '{self.name}': negative t at index {i0}")
+        if t.size and t.min() < 0:
+            i = int(np.flatnonzero(t < 0)[0])
+            raise RecordingError(f"{where(self.path)}camera '{self.name}': negative t = {t[i]} at index {i0 + i}")
         validate_fields(fields["x"], fields["y"], t, fields["p"], self.width, self.height, self.path, self.name,
                         index_offset=i0)
         events = np.empty(i1 - i0, dtype=EVENT_DTYPE)
@@ -273,10 +316,7 @@ class DsecH5Source(CameraSource):
             )
 
     def time_range(self):
-        if self._n == 0:
-            return None
-        t = self._ds["t"]
-        return (int(self._read(t, 0)), int(self._read(t, self._n - 1)) + 1)
+        return None if self._n == 0 else (self._t_first, self._t_last + 1)
 
     def close(self) -> None:
         if self._file.id.valid:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import builtins
+import os
 from pathlib import Path
 
 from ._errors import RecordingError, where
@@ -61,7 +62,7 @@ def detect_format(path) -> str:
     """
     p = Path(path)
     if p.is_dir():
-        if (p / "events" / "left" / "events.h5").exists() or (p / "events" / "right" / "events.h5").exists():
+        if any(os.path.lexists(p / "events" / c / "events.h5") for c in ("left", "right")):
             return "sequence"
         if (p / "metadata.yaml").is_file():
             return "ros2"

@@ -27,6 +27,20 @@ def check_sensor_size(sensor_size, path=None) -> tuple[int, int] | None:
     return int(width), int(height)
 
 
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
+
+
+def check_time_base(path, camera, t_offset_us: int, first_t: int, last_t: int, what: str = "t_offset_us") -> None:
+    """Raise :class:`RecordingError` unless absolute times ``t + t_offset_us`` (µs) of events in
+    ``[first_t, last_t]`` all fit int64 (so no later shift wraps round to negative times)."""
+    for t, name in ((first_t, "first"), (last_t, "last")):
+        if not _INT64_MIN <= int(t) <= _INT64_MAX or not _INT64_MIN <= int(t) + int(t_offset_us) <= _INT64_MAX:
+            raise RecordingError(
+                f"{where(path)}camera '{camera}': {name} event t = {t} µs plus {what} = {t_offset_us} µs does not "
+                "fit a signed 64-bit µs timestamp; the offset or the times are corrupted"
+            )
+
+
 def resolve_sensor_size(path, stored, argument, guess: Callable[[], tuple[int, int] | None],
                         *, stored_from: str = "the file") -> tuple[int, int]:
     """Sensor size from the file (``stored``), else ``argument``, else max coordinate + 1 (warns).
@@ -149,6 +163,8 @@ class ArraySource(CameraSource):
     def __init__(self, name: str, events: np.ndarray, width: int, height: int, t_offset_us: int = 0,
                  *, frames: Sequence[tuple[int, np.ndarray]] = (), path=None):
         validate_events(events, width, height, path, name)
+        if events.size:
+            check_time_base(path, name, t_offset_us, int(events["t"][0]), int(events["t"][-1]))
         if events.flags.writeable:
             events = events.view()
             events.flags.writeable = False

@@ -30,6 +30,7 @@ from ._recording import ArraySource, Recording, resolve_sensor_size
 _FIELD_ALIASES = {"x": "x", "y": "y", "t": "t", "ts": "t", "timestamp": "t", "timestamps": "t", "time": "t",
                   "p": "p", "pol": "p", "polarity": "p", "polarities": "p"}
 _NS_THRESHOLD = 10**17
+_INT64_MAX = 2**63 - 1
 
 
 class FileRecording(Recording):
@@ -49,21 +50,32 @@ def _detect_unit(t: np.ndarray, is_float: bool) -> str:
 
 
 def _to_us(t: np.ndarray, unit: str, path) -> np.ndarray:
-    if unit == "us":
-        if t.dtype.kind == "f":
-            if not np.all(t == np.round(t)):
-                raise RecordingError(f"{where(path)}t_unit='us' but t has fractions; pass t_unit='s'")
-        return t.astype(np.int64)
-    scale = {"s": 1e6, "ms": 1e3, "ns": 1e-3}.get(unit)
+    """Timestamps in ``unit`` → int64 µs; values that do not fit int64 µs raise (never wrap)."""
+    scale = {"s": 1e6, "ms": 1e3, "us": 1.0, "ns": 1e-3}.get(unit)
     if scale is None:
         raise RecordingError(f"{where(path)}t_unit must be 's', 'ms', 'us' or 'ns', got {unit!r}")
-    if unit == "ns" and t.dtype.kind in "iu":
-        return t.astype(np.int64) // 1000
+    if t.dtype.kind in "iu":
+        if unit == "ns":
+            t = t // 1000  # in the input dtype: uint64 nanoseconds above 2^63 still fit after the division
+        elif unit != "us":
+            t = t.astype(np.float64)
+    if t.dtype.kind == "u" and t.size and t.max() > _INT64_MAX:
+        i = int(np.flatnonzero(t > _INT64_MAX)[0])
+        raise RecordingError(f"{where(path)}field 't' has value {t[i]} {unit} at index {i}, beyond the int64 µs range")
+    if t.dtype.kind in "iu":
+        return t.astype(np.int64)
     f = t.astype(np.float64)
     if not np.isfinite(f).all():
         i = int(np.flatnonzero(~np.isfinite(f))[0])
         raise RecordingError(f"{where(path)}field 't' has non-finite value at index {i}")
-    return np.round(f * scale).astype(np.int64)
+    if unit == "us" and not np.all(f == np.round(f)):
+        raise RecordingError(f"{where(path)}t_unit='us' but t has fractions; pass t_unit='s'")
+    us = np.round(f * scale)
+    big = np.abs(us) >= 2.0**63
+    if big.any():
+        i = int(np.flatnonzero(big)[0])
+        raise RecordingError(f"{where(path)}field 't' has value {t[i]} {unit} at index {i}, beyond the int64 µs range")
+    return us.astype(np.int64)
 
 
 def _build_events(x, y, t_us, p, path, camera) -> np.ndarray:
@@ -253,6 +265,62 @@ def _camera_events(fields, path, camera, t_unit):
     return _build_events(x, y, _to_us(t, unit, path), p, path, camera), unit
 
 
+#: Largest uncompressed/compressed size ratio of a zip member by method: stored 1, deflate's format
+#: limit 1032:1; bzip2 and LZMA (never written by NumPy) get a generous 2^16.
+_ZIP_RATIO = {zipfile.ZIP_STORED: 1, zipfile.ZIP_DEFLATED: 1032}
+_DEFAULT_ZIP_RATIO = 1 << 16
+
+
+def _check_npy_header(fh, available: int, path, name: str) -> None:
+    """Raise unless the ``.npy`` header at ``fh`` declares at most the ``available`` bytes that follow it."""
+    version = np.lib.format.read_magic(fh)
+    # a 3.0 header differs from 2.0 only in its text encoding, which does not change shape or itemsize
+    reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    shape, _, dtype = reader(fh)
+    declared = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if declared > available - fh.tell():
+        raise RecordingError(
+            f"{where(path)}{name}declares an array of shape {shape} and dtype {dtype} ({declared} bytes) but only "
+            f"{available} bytes are stored; the file is truncated or corrupted"
+        )
+
+
+def _check_declared_sizes(fh, path) -> None:
+    """Check the declared array sizes of a ``.npy``/``.npz`` against its stored bytes, before numpy allocates."""
+    head = fh.read(6)
+    fh.seek(0)
+    if head == b"\x93NUMPY":
+        _check_npy_header(fh, Path(path).stat().st_size, path, "")
+        return
+    if not head.startswith(b"PK"):
+        return  # numpy itself reports what the file is not
+    with zipfile.ZipFile(fh) as z:
+        for info in z.infolist():
+            most = info.compress_size * _ZIP_RATIO.get(info.compress_type, _DEFAULT_ZIP_RATIO)
+            if info.file_size > most:
+                raise RecordingError(
+                    f"{where(path)}member {info.filename!r} declares {info.file_size} bytes from {info.compress_size} "
+                    "compressed ones, more than its compression allows; the file is corrupted"
+                )
+            if info.filename.endswith(".npy"):
+                with z.open(info) as member:
+                    if member.read(6) == b"\x93NUMPY":
+                        member.seek(0)
+                        _check_npy_header(member, info.file_size, path, f"member {info.filename!r} ")
+
+
+def _npz_int(data, key: str, path, lo: int, hi: int) -> int:
+    """The one-integer array ``data[key]`` as an int in ``[lo, hi]``; other types, sizes or values raise."""
+    v = np.asarray(data[key])
+    if v.dtype.kind not in "iu" or v.size != 1:
+        raise RecordingError(f"{where(path)}array {key!r} must hold one integer, found {v.dtype} {v.shape} "
+                             f"{v.reshape(-1)[:3].tolist()}")
+    value = int(v.reshape(-1)[0])
+    if not lo <= value <= hi:
+        raise RecordingError(f"{where(path)}array {key!r} = {value} is outside [{lo}, {hi}]")
+    return value
+
+
 def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, columns: str | None = None,
                        camera: str = "events") -> FileRecording:
     """Read a ``.npy`` (one camera) or ``.npz`` (one or several cameras); never unpickles."""
@@ -260,10 +328,14 @@ def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, col
     # numpy leaks its own file handle when a damaged zip fails to open, so we own the handle
     try:
         with open(path, "rb") as fh:
+            _check_declared_sizes(fh, path)
+            fh.seek(0)
             loaded = np.load(fh, allow_pickle=False)
             if isinstance(loaded, np.lib.npyio.NpzFile):
                 with loaded as z:
                     loaded = {k: z[k] for k in z.files}
+    except RecordingError:
+        raise
     except (ValueError, OSError, EOFError, KeyError, SyntaxError, NotImplementedError, RuntimeError, zipfile.BadZipFile,
             zlib.error, tokenize.TokenError) as exc:
         # numpy parses .npy headers in Python (ValueError, SyntaxError, TokenError, EOFError); zipfile raises
@@ -287,8 +359,7 @@ def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, col
     if order is not None:
         names = [str(n) for n in np.atleast_1d(order)]
         cams.sort(key=lambda c: names.index(c[1]) if c[1] in names else len(names))
-    t_off = data.get("t_offset_us")
-    t_off = 0 if t_off is None else int(np.asarray(t_off).reshape(-1)[0])
+    t_off = _npz_int(data, "t_offset_us", path, -_INT64_MAX - 1, _INT64_MAX) if "t_offset_us" in data else 0
     sources, units, all_events = [], set(), []
     for prefix, name in cams:
         events, unit = _camera_events({k: data[prefix + k] for k in "xytp"}, path, name, t_unit)
@@ -297,8 +368,7 @@ def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, col
     for prefix, name, events in all_events:
         stored = None
         if prefix + "width" in data and prefix + "height" in data:
-            stored = (int(np.asarray(data[prefix + "width"]).reshape(-1)[0]),
-                      int(np.asarray(data[prefix + "height"]).reshape(-1)[0]))
+            stored = (_npz_int(data, prefix + "width", path, 1, 65535), _npz_int(data, prefix + "height", path, 1, 65535))
         size = resolve_sensor_size(path, stored, sensor_size, _guess([e for _, _, e in all_events]),
                                    stored_from="its width/height arrays")
         sources.append(ArraySource(name, events, *size, t_offset_us=t_off, path=path))
