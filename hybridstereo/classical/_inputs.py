@@ -102,6 +102,8 @@ def bins_as_uint8(left, right, *, times_us=None, window_us=None, representation=
                 raise ShapeError(f"{name}: contains NaN or infinite values; bins must be finite")
             batched = batched and arr.ndim == 3
         arr = arr if arr.ndim == 3 else arr[None]
+        if arr.shape[0] == 0:
+            raise ShapeError(f"{name}: no bins to match (N = 0; empty stack or empty times_us)")
         if arr.shape[1] < 3 or arr.shape[2] < 3:
             raise ShapeError(f"{name}: images must be at least 3x3 pixels, found {arr.shape[1:]}")
         out.append(np.ascontiguousarray(arr) if arr.dtype == np.uint8 else _to_uint8(arr))

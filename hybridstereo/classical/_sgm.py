@@ -121,6 +121,29 @@ def from_opencv_disparity(raw: np.ndarray, max_disp: int) -> np.ndarray:
     return d
 
 
+def textured(image: np.ndarray, block_size: int) -> np.ndarray:
+    """Pixels whose ``block_size`` × ``block_size`` window holds some horizontal intensity change.
+
+    Only a change along the row can tell one disparity from another; where the window is flat
+    along x, every disparity costs the same and OpenCV's answer is its tie-break (often 0).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W), uint8
+    block_size : int
+        Odd window size in pixels.
+
+    Returns
+    -------
+    mask : ndarray, shape (H, W), bool
+    """
+    step = np.zeros(image.shape, np.uint8)
+    step[:, 1:] = image[:, 1:] != image[:, :-1]
+    step[:, :-1] |= step[:, 1:]
+    kernel = np.ones((block_size, block_size), np.uint8)
+    return _cv2().dilate(step, kernel, borderType=_cv2().BORDER_CONSTANT, borderValue=0).astype(bool)
+
+
 def _confidence(disp: np.ndarray, disp_right: np.ndarray) -> np.ndarray:
     """Left-right agreement × neighbourhood support, in [0, 1], 0 where NaN.
 
@@ -190,7 +213,8 @@ def sgm(left_bins, right_bins, *, max_disp: int = 64, mode: str = "sgbm", block_
     -------
     disparity : ndarray, shape (H, W) or (N, H, W), float32
         Left-view disparity in px (right pixel ``x - d`` sees left pixel ``x``), NaN
-        where OpenCV gives no answer.
+        where OpenCV gives no answer and where the left block has no horizontal texture
+        (see :func:`textured`).
     confidence : ndarray, same shape, float32
         Only with ``return_confidence``.
 
@@ -211,10 +235,18 @@ def sgm(left_bins, right_bins, *, max_disp: int = 64, mode: str = "sgbm", block_
                             pre_filter_cap=pre_filter_cap)
     left8, right8, batched = bins_as_uint8(left_bins, right_bins, times_us=times_us, window_us=window_us,
                                            representation=representation)
+    width = left8.shape[2]
+    if settings.num_disparities + settings.block_size // 2 >= width:
+        raise ClassicalError(
+            f"max_disp: OpenCV searches {settings.num_disparities} disparities (max_disp={settings.max_disp} rounded up "
+            f"to a multiple of 16) and needs images wider than that + block_size // 2; found width {width}: lower "
+            "max_disp or use census_sgm"
+        )
     matcher = settings.create()
     disps, confs = [], []
     for a, b in zip(left8, right8):
         d = from_opencv_disparity(matcher.compute(a, b), settings.max_disp)
+        d[~textured(a, settings.block_size)] = np.nan
         disps.append(d)
         if return_confidence:
             raw_right = matcher.compute(np.ascontiguousarray(b[:, ::-1]), np.ascontiguousarray(a[:, ::-1]))
