@@ -27,7 +27,7 @@ from ._cost_volume import COST_VOLUMES, CostVolume
 from ._errors import ModelSettingsError
 from ._features import FeatureNet
 from ._models import ActiveEventNetPlus, _check_stages, _settings
-from ._settings import ActiveEventNetPlusSettings, _choice, _positive_int
+from ._settings import MAX_CHANNELS, ActiveEventNetPlusSettings, _choice, _positive_int
 
 MODALITIES = ("events", "frames", "events+frames")
 #: Grey-level normalisation of APS frames (ImageNet's grey mean and std).
@@ -64,7 +64,7 @@ class ActiveEventNetPlusFusionSettings(ActiveEventNetPlusSettings):
     def __post_init__(self):
         super().__post_init__()
         _choice("modality", self.modality, MODALITIES)
-        _positive_int("frame_channels", self.frame_channels)
+        _positive_int("frame_channels", self.frame_channels, maximum=MAX_CHANNELS)
         _choice("frame_cost_volume", self.frame_cost_volume, COST_VOLUMES)
         if not (isinstance(self.age_scale_us, (int, float)) and self.age_scale_us > 0):
             raise ModelSettingsError(f"age_scale_us must be a positive number, got {self.age_scale_us!r}")

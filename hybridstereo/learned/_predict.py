@@ -49,6 +49,32 @@ def load_network(model="activeeventnet", weights=None, max_disp: int | None = No
     return net
 
 
+def check_device(device) -> torch.device:
+    """``device`` (``"cpu"``, ``"cuda"``, ``"cuda:1"``, ``"mps"`` or a torch.device) as a device this build can use.
+
+    Raises :class:`ModelSettingsError` for other types, unknown names and devices that are not
+    available (e.g. ``"cuda"`` on a CPU-only build or a machine without a GPU).
+    """
+    if not isinstance(device, (str, torch.device)):
+        raise ModelSettingsError(f"device must be a name such as 'cpu' or 'cuda:0' or a torch.device, got {device!r}")
+    try:
+        dev = torch.device(device)
+    except RuntimeError:
+        raise ModelSettingsError(f"device {device!r} is not a device name; use 'cpu', 'cuda', 'cuda:N' or 'mps'") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            why = "this PyTorch build has no CUDA support" if torch.version.cuda is None else "no CUDA GPU is visible"
+            raise ModelSettingsError(f"device {device!r}: {why}; use device='cpu'")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ModelSettingsError(f"device {device!r}: only {torch.cuda.device_count()} CUDA device(s) are visible")
+    elif dev.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise ModelSettingsError(f"device {device!r}: MPS is not available here; use device='cpu'")
+    elif dev.type != "cpu":
+        raise ModelSettingsError(f"device {device!r}: predict runs on 'cpu', 'cuda' or 'mps', not {dev.type!r}")
+    return dev
+
+
 def _default_window(times):
     if times.size < 2:
         raise ShapeError("window_us: required with a single time in times_us (the bin length in µs)")
@@ -61,12 +87,17 @@ def _stream_inputs(left, right, net, times_us, window_us):
 
     if not isinstance(right, EventStream):
         raise ShapeError(f"right: expected an EventStream like left, found {type(right).__name__}")
+    if (right.width, right.height) != (left.width, left.height):
+        raise ShapeError(f"right: sensor {right.width}x{right.height} differs from left's {left.width}x{left.height} "
+                         "(width x height); rectify both onto one image size first")
     if times_us is None:
         raise ShapeError("times_us: required with event streams (the label times the bins end at, µs)")
     if net.settings.in_channels != 3:
         raise ShapeError(f"left: event streams are turned into the 3-channel paper image, but the network takes "
                          f"{net.settings.in_channels} channels; pass ready input tensors instead")
     times = np.atleast_1d(np.asarray(times_us, dtype=np.int64))
+    if times.size == 0:
+        raise ShapeError("times_us: empty; give at least one label time (µs) to predict at")
     window = _default_window(times) if window_us is None else int(window_us)
     if isinstance(net, ActiveEventNet):
         ends = times[:, None]
@@ -90,6 +121,12 @@ def _tensor_inputs(left, right, net):
         t = torch.as_tensor(np.asarray(x) if not isinstance(x, torch.Tensor) else x)
         if t.ndim not in (rank - 1, rank) or not t.is_floating_point():
             raise ShapeError(f"{name}: expected a float array {layout}, found shape {tuple(t.shape)}, dtype {t.dtype}")
+        if t.numel() == 0:
+            raise ShapeError(f"{name}: empty input of shape {tuple(t.shape)}; every dimension must be at least 1")
+        finite = torch.isfinite(t)
+        if not finite.all():
+            index = tuple(int(i) for i in torch.nonzero(~finite)[0])
+            raise ShapeError(f"{name}: value {float(t[index])} at index {index}; network inputs must be finite")
         out.append(t.float())
     if out[0].shape != out[1].shape:
         raise ShapeError(f"left and right must have the same shape, found {tuple(out[0].shape)} and {tuple(out[1].shape)}")
@@ -241,6 +278,9 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     confidence : ndarray, same shape, float32
         Only with ``return_confidence=True``.
     """
+    if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+        raise ModelSettingsError(f"batch_size must be a positive integer, got {batch_size!r}")
+    check_device(device)
     if precision not in PRECISIONS:
         raise ModelSettingsError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     from ..events import EventStream

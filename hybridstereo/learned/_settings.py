@@ -17,9 +17,19 @@ def _choice(name, value, allowed):
         raise ModelSettingsError(f"{name} must be one of {allowed}, got {value!r}")
 
 
-def _positive_int(name, value, *, minimum=1):
+#: Upper bounds of the size settings: far beyond any useful network (the paper's max_disp is 192, its
+#: input 3 channels, its T 3), low enough that settings read from a damaged or hostile weights file
+#: cannot ask for terabytes before a single layer is built.
+MAX_DISP_LIMIT = 1024
+MAX_CHANNELS = 1024
+MAX_BINS = 64
+
+
+def _positive_int(name, value, *, minimum=1, maximum=None):
     if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
         raise ModelSettingsError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ModelSettingsError(f"{name} must be at most {maximum}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -29,7 +39,7 @@ class ActiveEventNetSettings:
     Attributes
     ----------
     max_disp : int
-        Disparity range in pixels (``0 … max_disp − 1``); a multiple of 4. The network works on
+        Disparity range in pixels (``0 … max_disp − 1``); a multiple of 4, at most 1024. The network works on
         ``D' = max_disp / 4`` disparities at 1/4 resolution and all aggregation widths equal ``D'``.
         The paper uses 192; for the DAVIS346 rig (f·B ≈ 20 px·m) 96 covers every depth beyond 0.21 m.
     cost_volume : str
@@ -40,7 +50,7 @@ class ActiveEventNetSettings:
         ``"mobilenet"`` (paper) or ``"standard"`` dense convolutions (MobileNet ablation).
     in_channels : int
         Channels of the input representation (3 for the paper's event image, 2 for ON/OFF counts,
-        the bin count for a voxel grid, ...).
+        the bin count for a voxel grid, ...); at most 1024.
     disparity_chunk : int
         Disparities the batched cost volume processes together (0 = all); lowers peak memory.
     """
@@ -53,15 +63,15 @@ class ActiveEventNetSettings:
     disparity_chunk: int = 0
 
     def __post_init__(self):
-        _positive_int("max_disp", self.max_disp, minimum=4)
+        _positive_int("max_disp", self.max_disp, minimum=4, maximum=MAX_DISP_LIMIT)
         if self.max_disp % 4:
             raise ModelSettingsError(f"max_disp must be a multiple of 4, got {self.max_disp}")
         _choice("cost_volume", self.cost_volume, COST_VOLUMES)
         _choice("conv", self.conv, CONV_TYPES)
         if not isinstance(self.reference_loop, bool):
             raise ModelSettingsError(f"reference_loop must be a bool, got {self.reference_loop!r}")
-        _positive_int("in_channels", self.in_channels)
-        _positive_int("disparity_chunk", self.disparity_chunk, minimum=0)
+        _positive_int("in_channels", self.in_channels, maximum=MAX_CHANNELS)
+        _positive_int("disparity_chunk", self.disparity_chunk, minimum=0, maximum=MAX_DISP_LIMIT // 4)
 
     @property
     def num_disp(self) -> int:
@@ -99,12 +109,12 @@ class ActiveEventNetPlusSettings(ActiveEventNetSettings):
     def __post_init__(self):
         super().__post_init__()
         _choice("temporal_cell", self.temporal_cell, TEMPORAL_CELLS)
-        _positive_int("num_bins", self.num_bins)
+        _positive_int("num_bins", self.num_bins, maximum=MAX_BINS)
         _choice("window", self.window, WINDOWS)
         if not isinstance(self.bidirectional, bool):
             raise ModelSettingsError(f"bidirectional must be a bool, got {self.bidirectional!r}")
         if self.hidden_channels is not None:
-            _positive_int("hidden_channels", self.hidden_channels)
+            _positive_int("hidden_channels", self.hidden_channels, maximum=MAX_CHANNELS)
         if self.hidden < 1:
             raise ModelSettingsError(f"max_disp {self.max_disp} gives a hidden width < 1; pass hidden_channels")
 
