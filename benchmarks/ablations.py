@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridstereo import cpu_info
+
 STUDIES = {
     "temporal-length": [(f"T = {t}", dict(model="activeeventnet_plus", num_bins=t)) for t in (1, 2, 3, 4, 6)],
     "cost-volume": [(kind, dict(model="activeeventnet", cost_volume=kind))
@@ -165,7 +167,7 @@ def main() -> None:
     ap.add_argument("--max-disp", type=int, default=96, help="96 covers the DAVIS346 rig beyond 0.21 m")
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--crop", default="128x256", help="training crop HxW (multiples of 16)")
-    ap.add_argument("--precision", choices=("fp32", "bf16"), default="bf16")
+    ap.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     ap.add_argument("--val-every", type=int, default=200)
     ap.add_argument("--max-samples", type=int, default=32, help="validation and test samples scored")
     ap.add_argument("--seed", type=int, default=0)
@@ -175,6 +177,7 @@ def main() -> None:
                          "activeeventnet_plus.safetensors: the temporal-length rows share the per-pixel cell's "
                          "weights, so one trained network can be fine-tuned with each T); repeatable")
     args = ap.parse_args()
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
     pairs = [item.partition("=") for item in args.init_weights]
     if any(not sep or not path for _, sep, path in pairs):
         ap.error("--init-weights takes MODEL=FILE")

@@ -36,6 +36,8 @@ import time
 
 import numpy as np
 
+from hybridstereo import cpu_info
+
 WINDOW_US = 50_000
 LOOSE = dict(uniqueness=0.05, lr_max_diff=2, P2=120)  # census checks that answer about as often as SGBM_3WAY
 
@@ -198,6 +200,7 @@ def main() -> None:
     ap.add_argument("--split", metavar="DIR", help="also score the accuracy rows on DIR's test split")
     ap.add_argument("--max-labels", type=int, help="labels per test-split sequence (default: all)")
     args = ap.parse_args()
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
     parts = args.only or ["speed", "accuracy", "pattern", "static"]
 
     def scene(preset, **kw):

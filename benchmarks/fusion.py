@@ -15,6 +15,8 @@ import time
 
 import torch
 
+from hybridstereo import cpu_info
+
 
 def median_ms(fn, repeats: int) -> float:
     fn()
@@ -34,6 +36,7 @@ def main() -> None:
     ap.add_argument("--bins", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
 
     from hybridstereo.learned import ActiveEventNetPlus, to_channels_last
     from hybridstereo.learned._fusion import ActiveEventNetPlusFusion
@@ -49,7 +52,7 @@ def main() -> None:
     age = [30_000]
     print(f"torch {torch.__version__}, {args.threads} threads, {w}x{h}, T = {args.bins}, max_disp {args.max_disp}; "
           f"medians of {args.repeats} after 1 warm-up")
-    for precision in ("fp32", "bf16"):
+    for precision in ("fp32", "bf16") if cpu_info().bf16_convolutions else ("fp32",):
         cl = precision == "bf16"
         models = [to_channels_last(m) if cl else m for m in (fused, events_only)]
         ctx = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if cl else torch.no_grad

@@ -26,6 +26,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from paper_experiments import cells, print_table, score, simulated  # noqa: E402
 
+from hybridstereo import cpu_info
+
 SCENES = (("texture-less", dict(preset="texture-less")),
           ("low light", dict(preset="indoor", light="low")),
           ("indoor", dict(preset="indoor")),
@@ -44,6 +46,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--data", type=Path, default=Path("out/paper_experiments"), help="simulated scenes (cached)")
     args = ap.parse_args()
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
 
     import torch
 

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridstereo import cpu_info
+
 
 def vm_hwm_mb() -> float:
     for line in Path("/proc/self/status").read_text().splitlines():
@@ -118,6 +120,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dir", type=Path, default=None, help="build the file here instead of a temp folder")
     ap.add_argument("--rss-child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
     if args.rss_child:
         rss_child(args.rss_child, args.window_ms * 1000)
         return 0

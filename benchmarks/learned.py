@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from hybridstereo import cpu_info
 from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, CostVolume, StreamingActiveEventNetPlus,
                                   export_onnx, fold_batchnorm, prepare_for_inference, to_channels_last)
 
@@ -70,9 +71,10 @@ def bench_cost_volume(height, width, max_disp, repeats):
     loop.load_state_dict(batched.state_dict())
     cl = [t.contiguous(memory_format=torch.channels_last) for t in (left, right)]
     rows = [("loop fp32 (reference)", median_ms(lambda: loop(left, right), repeats=repeats)),
-            ("batched fp32", median_ms(lambda: batched(left, right), repeats=repeats)),
-            ("batched bf16 autocast", median_ms(bf16(lambda: batched(left, right)), repeats=repeats)),
-            ("batched bf16 autocast, channels-last", median_ms(bf16(lambda: batched(*cl)), repeats=repeats))]
+            ("batched fp32", median_ms(lambda: batched(left, right), repeats=repeats))]
+    if cpu_info().bf16_convolutions:
+        rows += [("batched bf16 autocast", median_ms(bf16(lambda: batched(left, right)), repeats=repeats)),
+                 ("batched bf16 autocast, channels-last", median_ms(bf16(lambda: batched(*cl)), repeats=repeats))]
     report(f"cost volume stage alone, {width}x{height} input (features {w}x{h}, D'={max_disp // 4})", rows, True)
 
 
@@ -93,10 +95,11 @@ def bench_network(height, width, max_disp, repeats, threads, onnx):
     variants = [("eager loop fp32 (reference)", lambda: reference(left, right)),
                 ("eager loop fp32, fused head", lambda: loop(left, right)),
                 ("eager batched fp32", lambda: net(left, right)),
-                ("eager batched fp32, BatchNorm folded", lambda: folded(left, right)),
-                ("eager batched bf16 autocast", bf16(lambda: net(left, right))),
-                ("eager batched bf16, channels-last", bf16(lambda: net_cl(*cl))),
-                ("bf16, channels-last, BN+act fused (predict)", bf16(lambda: fast(*cl)))]
+                ("eager batched fp32, BatchNorm folded", lambda: folded(left, right))]
+    if cpu_info().bf16_convolutions:
+        variants += [("eager batched bf16 autocast", bf16(lambda: net(left, right))),
+                     ("eager batched bf16, channels-last", bf16(lambda: net_cl(*cl))),
+                     ("bf16, channels-last, BN+act fused (predict)", bf16(lambda: fast(*cl)))]
     rows = list(zip([name for name, _ in variants],
                     interleaved_medians_ms([fn for _, fn in variants], repeats=repeats)))
     if onnx:
@@ -139,9 +142,11 @@ def main(argv=None):
     parser.add_argument("--no-onnx", action="store_true")
     parser.add_argument("--skip", nargs="*", default=[], choices=["cost", "network", "streaming"])
     args = parser.parse_args(argv)
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, bf16 AMX: "
-          f"{torch.backends.mkldnn.is_available()} (mkldnn); medians of {args.repeats} after 1 warm-up")
+    bf16_note = "bf16 rows" if cpu_info().bf16_convolutions else f"no bf16 rows ({cpu_info().missing_bf16_features()})"
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {bf16_note}; "
+          f"medians of {args.repeats} after 1 warm-up")
     with torch.inference_mode():
         for size in args.sizes:
             width, height = (int(v) for v in size.lower().split("x"))

@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridstereo import cpu_info
+
 MODALITIES = ("events", "frames", "events+frames")
 SCENES = (("normal light", dict(preset="indoor", light="normal")),
           ("low light", dict(preset="indoor", light="low")),
@@ -141,6 +143,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
     args = ap.parse_args()
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
 
     import torch
 

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridstereo import cpu_info
+
 EXPERIMENTS = ("projector", "light", "motion", "bins")
 BIN_LENGTHS_MS = (5, 10, 20, 50)
 CLASSICAL = ("sgbm", "sgm_recon", "census", "census_pattern")
@@ -107,6 +109,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--data", type=Path, default=Path("out/paper_experiments"), help="simulated scenes (cached)")
     args = ap.parse_args()
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
 
     import torch
 

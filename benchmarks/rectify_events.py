@@ -21,6 +21,7 @@ import time
 import cv2
 import numpy as np
 
+from hybridstereo import cpu_info
 from hybridstereo import EventStream
 from hybridstereo.geometry import EventRectifier, StereoCalibration
 from hybridstereo.geometry._kernels import remap_events_reference
@@ -51,6 +52,7 @@ def main() -> None:
     ap.add_argument("--dv-events", type=int, default=200_000)
     ap.add_argument("--repeats", type=int, default=7)
     args = ap.parse_args()
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
 
     rng = np.random.default_rng(0)
     n = args.events

@@ -27,6 +27,7 @@ import numba
 import numpy as np
 from numba import njit
 
+from hybridstereo import cpu_info
 from hybridstereo.events import EventStream
 from hybridstereo.representations import (
     binary_image,
@@ -131,6 +132,7 @@ def main(argv=None) -> None:
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
 
     stream = make_stream(args.events, args.seed)
     n = len(stream)

@@ -18,6 +18,8 @@ import os
 import statistics
 import time
 
+from hybridstereo import cpu_info
+
 
 def _run(settings):
     from hybridstereo.sim import simulate_sequence
@@ -38,6 +40,7 @@ def main(argv=None) -> int:
     parser.add_argument("--peer-depth", type=int, default=5, help="uniform rate = 200·2^depth Hz (default 6.4 kHz)")
     parser.add_argument("--projector", choices=("on", "off"), default="on")
     args = parser.parse_args(argv)
+    print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
 
     import numba
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 
+from ._cpu import CpuInfo, UnsupportedPrecisionError, cpu_info, resolve_precision
 from ._errors import EventFormatError, ShapeError
 from .events import DAVIS346_SIZE, EVENT_DTYPE, EventStream
 
@@ -24,7 +25,8 @@ _LAZY_FUNCTIONS = {
     "census_sgm": "hybridstereo.classical",
 }
 
-__all__ = ["DAVIS346_SIZE", "EVENT_DTYPE", "EventFormatError", "EventStream", "ShapeError", "__version__",
+__all__ = ["DAVIS346_SIZE", "EVENT_DTYPE", "CpuInfo", "EventFormatError", "EventStream", "ShapeError",
+           "UnsupportedPrecisionError", "__version__", "cpu_info", "resolve_precision",
            *_SUBMODULES, *_LAZY_FUNCTIONS]
 
 

@@ -10,6 +10,6 @@ RUN=${RUN:-runs/activeeventnet}
 BUDGET=${BUDGET:-60m}
 MODEL=${MODEL:-activeeventnet}
 [ -d "$DATA/train" ] || "$PY" -m hybridstereo simulate-dataset --out "$DATA"
-"$PY" -m hybridstereo train --data "$DATA" --out "$RUN" --model "$MODEL" --max-disp 96 --precision bf16 \
+"$PY" -m hybridstereo train --data "$DATA" --out "$RUN" --model "$MODEL" --max-disp 96 --precision auto \
     --threads "${THREADS:-2}" --crop-schedule "0:128x256,2000:256x320" --budget "$BUDGET" "$@"
 echo "best weights so far: $RUN/best.safetensors (copy to hybridstereo/weights/$MODEL.safetensors to ship)"

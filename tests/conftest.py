@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
+from hybridstereo import cpu_info
 from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
+
+#: Marks a test that runs bf16 convolutions: skipped (with the reason) only where the CPU cannot,
+#: or where HYBRIDSTEREO_NO_BF16=1 asks to exercise the no-bf16 path.
+requires_bf16 = pytest.mark.skipif(not cpu_info().bf16_convolutions,
+                                   reason=f"no bf16 convolutions: {cpu_info().missing_bf16_features()}")
 
 
 @pytest.fixture(scope="session")

@@ -30,7 +30,8 @@ def register(subparsers):
     p.add_argument("--frame-rate", type=float, default=None, metavar="HZ",
                    help="APS rate activeeventnet_plus_fusion's frames are subsampled to (default: the training "
                         "run's, else 15)")
-    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
+    p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
+                   help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")
     p.add_argument("--device", default="cpu")
     p.add_argument("--figures", default="", help="comma-separated label indices to draw per sequence")
     p.set_defaults(func=run)

@@ -40,7 +40,8 @@ def register(subparsers):
     p.add_argument("--epochs", type=int, default=50)
     p.add_argument("--lr-milestones", default="10,12,14,16", help="epochs at which lr is halved")
     p.add_argument("--crop-schedule", default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
-    p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
+                   help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--val-every", type=int, default=500)
     p.add_argument("--val-samples", type=int, default=32)
@@ -75,5 +76,5 @@ def run(args) -> int:
     summary = train(settings, args.data, args.out, cache_dir=args.cache, budget_steps=steps, budget_minutes=minutes,
                     device=args.device, init_weights=args.init_weights)
     print(f"{summary['out_dir']}: step {summary['step']}/{summary['total_steps']}, last loss {summary['last_loss']:.4f}, "
-          f"best val EPE {summary['best_val_epe']:.4f}")
+          f"best val EPE {summary['best_val_epe']:.4f} ({summary['precision']})")
     return 0

@@ -38,6 +38,8 @@ class StreamMethod:
     parameters : int or None
         Learned parameters (None for classical methods).
     device : str
+    precision : str or None
+        ``"fp32"`` / ``"bf16"`` as resolved for a learned method (None for classical methods).
     """
 
     name: str
@@ -46,6 +48,7 @@ class StreamMethod:
     num_bins: int = 1
     parameters: int | None = None
     device: str = "cpu"
+    precision: str | None = None
 
     def predict(self, recording, t_us: int, window_us: int) -> np.ndarray:
         start = max(0, t_us - max(self.num_bins * window_us, window_us + self.history_us))
@@ -90,10 +93,12 @@ def _census_pattern(max_disp: int) -> StreamMethod:
     return StreamMethod("census_pattern", run, history_us=500_000)
 
 
-def _learned(model: str, *, weights=None, precision: str = "fp32", device: str = "cpu", guided: bool = False,
+def _learned(model: str, *, weights=None, precision: str = "auto", device: str = "cpu", guided: bool = False,
              max_disp: int = CLASSICAL_MAX_DISP, guidance=None) -> StreamMethod:
+    from .. import resolve_precision
     from ..learned import classical_hints, load_network, predict, prepare_for_inference
 
+    precision = resolve_precision(precision, device)  # before loading: an unsupported precision fails fast
     # as predict(model=...) resolves it: missing shipped weights raise MissingWeightsError saying how to
     # train them; a file holding the other network raises WeightsError
     network = load_network(model, weights).eval()
@@ -112,7 +117,7 @@ def _learned(model: str, *, weights=None, precision: str = "fp32", device: str =
 
     # guided: census_pattern estimates each bin's projector phase from the 0.5 s before its end
     return StreamMethod(f"{model}_guided" if guided else model, run, history_us=500_000 if guided else 0,
-                        num_bins=num_bins, parameters=n_params, device=str(device))
+                        num_bins=num_bins, parameters=n_params, device=str(device), precision=precision)
 
 
 @dataclasses.dataclass
@@ -182,10 +187,13 @@ def _weights_frame_rate(weights) -> float | None:
     return rate if rate > 0 else None
 
 
-def _fusion(*, weights=None, precision: str = "fp32", device: str = "cpu", modality: str | None = None,
+def _fusion(*, weights=None, precision: str = "auto", device: str = "cpu", modality: str | None = None,
             frame_rate_hz: float | None = None) -> StreamMethod:
+    from .. import resolve_precision
     from ..learned import ModelSettingsError, load_network, predict, prepare_for_inference
     from ..learned._fusion import MODALITIES
+
+    precision = resolve_precision(precision, device)
 
     network = load_network("activeeventnet_plus_fusion", weights).eval()
     trained = network.settings.modality
@@ -211,12 +219,12 @@ def _fusion(*, weights=None, precision: str = "fp32", device: str = "cpu", modal
     if modality == "events":
         return StreamMethod("activeeventnet_plus_fusion",
                             lambda l, r, t, w, meta: run(l, r, t, w, meta, None), num_bins=num_bins,
-                            parameters=n_params, device=str(device))
+                            parameters=n_params, device=str(device), precision=precision)
     rate = frame_rate_hz if frame_rate_hz is not None else (_weights_frame_rate(weights) or 15.0)
     if not rate > 0:
         raise ModelSettingsError(f"frame_rate_hz must be positive for modality {modality!r}, got {rate!r}")
     return FramedStreamMethod("activeeventnet_plus_fusion", run, num_bins=num_bins, parameters=n_params,
-                              device=str(device), frame_rate_hz=float(rate))
+                              device=str(device), precision=precision, frame_rate_hz=float(rate))
 
 
 #: Method name → factory; factories take the options of :func:`make_method`.
@@ -224,13 +232,14 @@ METHOD_NAMES = ("sgbm", "sgm_recon", "census", "census_pattern", "activeeventnet
                 "activeeventnet_guided", "activeeventnet_plus_guided", "activeeventnet_plus_fusion")
 
 
-def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, precision: str = "fp32",
+def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, precision: str = "auto",
                 device: str = "cpu", modality: str | None = None, frame_rate_hz: float | None = None,
                 guidance=None) -> StreamMethod:
     """Build one of :data:`METHOD_NAMES`.
 
     ``max_disp`` is the classical matchers' search range (the networks keep their own);
-    ``weights``/``precision``/``device`` apply to the learned methods (``weights=None``:
+    ``weights``/``precision``/``device`` apply to the learned methods (``precision="auto"``: bf16
+    only on a CPU with AMX-BF16, see :func:`hybridstereo.resolve_precision`; ``weights=None``:
     the shipped weights of the network, e.g. ``activeeventnet.safetensors`` for
     ``activeeventnet_guided``; missing shipped weights raise
     :class:`~hybridstereo.learned.MissingWeightsError` saying how to train them).

@@ -19,6 +19,7 @@ from typing import Iterable, Protocol
 
 import numpy as np
 
+from .._cpu import cpu_info
 from .._errors import ShapeError
 from ..metrics import evaluate
 
@@ -165,8 +166,9 @@ def run_evaluation(recordings: Iterable[tuple[str, dict, object]], methods: list
     Returns
     -------
     list of dict
-        One row per (sequence, method): ``sequence``, ``method`` and the summary metrics,
-        plus the sequence's meta fields under ``meta``.
+        One row per (sequence, method): ``sequence``, ``method`` and the summary metrics, the
+        method's ``device`` and resolved ``precision`` (None for classical methods), the ``cpu`` model
+        it ran on, plus the sequence's meta fields under ``meta``.
     """
     partial = Path(out_dir) / "partial"
     partial.mkdir(parents=True, exist_ok=True)
@@ -188,7 +190,8 @@ def run_evaluation(recordings: Iterable[tuple[str, dict, object]], methods: list
                 on_prediction(name, method, index, recording, pred)
         result = evaluate_sequence(recording, method, settings, on_prediction=hook)
         row = {"sequence": name, "method": method.name, **result["summary"],
-               "parameters": method.parameters, "device": method.device, "meta": meta,
+               "parameters": method.parameters, "device": method.device,
+               "precision": getattr(method, "precision", None), "cpu": cpu_info().model, "meta": meta,
                "frames": result["frames"]}
         _atomic_write_text(path, json.dumps(row, default=float))
         rows.append(row)

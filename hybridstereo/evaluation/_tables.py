@@ -12,7 +12,7 @@ from ._runner import average_frames
 
 #: Columns of ``results.csv``, in order (rates are fractions, ms is the median per label).
 CSV_COLUMNS = ("sequence", "method", "epe", "rmse", "d1", "bad1", "bad2", "bad3", "density", "ms",
-               "n_frames", "parameters", "device", "threads")
+               "n_frames", "parameters", "device", "precision", "cpu", "threads")
 #: Scenario fields of a sequence's ``meta.json`` that the per-scenario tables group by.
 SCENARIO_KEYS = ("preset", "light", "motion", "projector", "scenario")
 
@@ -67,13 +67,22 @@ _METRIC_HEADER = ["EPE", "RMSE", "D1-all", ">1px", ">2px", ">3px", "density", "m
 
 
 def markdown_report(rows: list[dict], *, device: str, threads: int, max_disp: float) -> str:
-    """Markdown with an overall table, per-scenario tables and the per-sequence table."""
+    """Markdown with an overall table, per-scenario tables and the per-sequence table.
+
+    The header names the CPU (model and the flags that decide the precision) and the precision
+    each learned method ran in.
+    """
+    from .._cpu import cpu_info
+
     methods = list(dict.fromkeys(r["method"] for r in rows))
     params = {r["method"]: r.get("parameters") for r in rows}
     lines = ["# Evaluation results", "",
              f"Errors over answered pixels with valid gt (0 < gt < {max_disp:g}), averaged over frames; "
              "density = answered / valid gt; ms = median per label after warm-up "
-             f"on {device}, {threads} thread(s).", ""]
+             f"on {device}, {threads} thread(s); CPU: {cpu_info().describe()}.", ""]
+    precisions = {r["method"]: r["precision"] for r in rows if r.get("precision")}
+    if precisions:
+        lines += ["Precision: " + ", ".join(f"{m} {p}" for m, p in precisions.items()) + ".", ""]
     overall = group_rows(rows, lambda r: "all")
     lines += _table("Overall", ["method", *_METRIC_HEADER, "params"],
                     [[m, *_metric_cells(overall[("all", m)]), _fmt(params[m])] for m in methods])

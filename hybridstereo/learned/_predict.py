@@ -9,6 +9,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .._cpu import PRECISIONS, resolve_precision
 from .._errors import ShapeError
 from ._data import keep_torch_threads
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
@@ -17,8 +18,6 @@ from ._guidance import check_guidance
 from ._inference import prepare_for_inference
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._weights import MODELS, load_weights, shipped_weights_path
-
-PRECISIONS = ("fp32", "bf16")
 
 
 def load_network(model="activeeventnet", weights=None, max_disp: int | None = None) -> torch.nn.Module:
@@ -221,7 +220,7 @@ def _pad_hints(x, num_disp):
     return out
 
 
-def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "fp32", device="cpu",
+def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "auto", device="cpu",
             times_us=None, window_us: int | None = None, max_disp: int | None = None,
             return_confidence: bool = False, batch_size: int = 4, hints=None, hint_confidence=None,
             guidance=None, frames_left=None, frames_right=None, frame_times_us=None):
@@ -239,8 +238,11 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     weights : str or Path, optional
         A safetensors file; None means the shipped weights of ``model`` (a network instance is then
         used as it is).
-    precision : {"fp32", "bf16"}
-        ``"bf16"``: autocast to bfloat16 (AMX on recent Intel CPUs) with channels-last memory.
+    precision : {"auto", "fp32", "bf16"}
+        ``"bf16"``: autocast to bfloat16 with channels-last memory (raises
+        :class:`~hybridstereo.UnsupportedPrecisionError` on a CPU without bf16 convolutions);
+        ``"auto"``: bf16 where the CPU has AMX-BF16 (or the CUDA device supports bf16), else fp32
+        (:func:`hybridstereo.resolve_precision`).
     device : str or torch.device
     times_us : int or array of int, optional
         Label times (µs) the bins end at (DESIGN §2); one map per entry. ActiveEventNet+ uses the
@@ -284,6 +286,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     if precision not in PRECISIONS:
         raise ModelSettingsError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     from ..events import EventStream
+
+    precision = resolve_precision(precision, device)
 
     net = load_network(model, weights, max_disp)
     if net is not model:  # a network we loaded: free to rewrite it for inference

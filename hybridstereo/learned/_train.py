@@ -24,13 +24,14 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .._cpu import PRECISIONS, UnsupportedPrecisionError, cpu_info, resolve_precision
 from ._data import CachedSplit, precompute_split
 from ._errors import ModelSettingsError
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion
@@ -69,8 +70,10 @@ class TrainSettings:
     crop_schedule : tuple of (from_step, height, width)
         Random-crop size from each step on (multiples of 16; clipped to the frame).
     stage_weights : tuple of 4 floats
-    precision : {"fp32", "bf16"}
-        bf16 autocast for the forward pass.
+    precision : {"auto", "fp32", "bf16"}
+        bf16 autocast for the forward pass; ``"auto"`` is resolved once when a run starts
+        (:func:`hybridstereo.resolve_precision`: bf16 only with AMX-BF16 or a bf16 CUDA device) and
+        the run keeps that precision when resumed, whatever CPU resumes it.
     seed : int
     val_every : int
         Steps between validations (and best-model selection on the validation split).
@@ -97,7 +100,7 @@ class TrainSettings:
     lr_gamma: float = 0.5
     crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
     stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
-    precision: str = "fp32"
+    precision: str = "auto"
     seed: int = 0
     val_every: int = 500
     val_max_samples: int = 32
@@ -118,8 +121,8 @@ class TrainSettings:
                 f"frame_rate_hz must be > 0 exactly when the modality uses frames; got modality "
                 f"{self.modality!r} with frame_rate_hz={self.frame_rate_hz!r}"
                 + (" (set frame_rate_hz, e.g. 15)" if self.uses_frames else " (set frame_rate_hz=0)"))
-        if self.precision not in ("fp32", "bf16"):
-            raise ModelSettingsError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
+        if self.precision not in PRECISIONS:
+            raise ModelSettingsError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         for name in ("batch_size", "epochs", "val_every", "val_max_samples"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ModelSettingsError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
@@ -287,11 +290,19 @@ def _default_window(dataset_root) -> int:
     return int(np.median(np.diff(times)))
 
 
-def _save_checkpoint(path: Path, model, optimizer, step, best, settings):
+def _save_checkpoint(path: Path, model, optimizer, step, best, settings, precision: str):
     tmp = path.with_suffix(".tmp")
     torch.save({"step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                "best_val_epe": best, "settings": settings.to_json(), "torch_rng": torch.get_rng_state()}, tmp)
+                "best_val_epe": best, "settings": settings.to_json(), "torch_rng": torch.get_rng_state(),
+                "precision": precision, "cpu": cpu_info().describe()}, tmp)
     tmp.replace(path)
+
+
+def _same_run(saved: TrainSettings, asked: TrainSettings) -> bool:
+    """Settings of a checkpoint and of the resuming call agree (``precision="auto"`` matches any)."""
+    if "auto" in (saved.precision, asked.precision):
+        saved, asked = replace(saved, precision="auto"), replace(asked, precision="auto")
+    return saved == asked
 
 
 def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, budget_steps: int | None = None,
@@ -350,11 +361,19 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr, betas=(0.9, 0.999))
     step, best = 0, math.inf
     ckpt_path = out / CHECKPOINT
-    if ckpt_path.is_file():
-        ckpt = torch.load(ckpt_path, map_location=device, weights_only=True)
-        if TrainSettings.from_json(ckpt["settings"]) != settings:
-            raise ModelSettingsError(f"{ckpt_path}: was trained with other settings ({ckpt['settings']}); "
-                                     "use another out_dir or the same settings")
+    ckpt = torch.load(ckpt_path, map_location=device, weights_only=True) if ckpt_path.is_file() else None
+    if ckpt is not None and not _same_run(TrainSettings.from_json(ckpt["settings"]), settings):
+        raise ModelSettingsError(f"{ckpt_path}: was trained with other settings ({ckpt['settings']}); "
+                                 "use another out_dir or the same settings")
+    # a resumed run keeps the precision it started with (an "auto" run started on an AMX machine stays
+    # bf16, and one that cannot continue here says so)
+    started = ckpt.get("precision", TrainSettings.from_json(ckpt["settings"]).precision) if ckpt else "auto"
+    try:
+        precision = resolve_precision(started if started != "auto" else settings.precision, device)
+    except UnsupportedPrecisionError as exc:
+        raise UnsupportedPrecisionError(f"{ckpt_path}: the run started in {started} and resumes in it; {exc}; "
+                                        "or start a new run (another out_dir)") from None
+    if ckpt is not None:
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         torch.set_rng_state(ckpt["torch_rng"])
@@ -386,7 +405,7 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
                          "step_s", "val_epe"])
     disable = (rank != 0) or (None if progress is None else not progress)  # None: only on a terminal
     bar = tqdm(total=total, initial=step, disable=disable, desc=settings.model, file=sys.stderr)
-    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=settings.precision == "bf16")
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
     last_loss = math.nan
     try:
         model.train()
@@ -416,7 +435,9 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
                     if val_epe < best:
                         best = val_epe
                         save_weights(model, out / BEST, metadata={"val_epe": val, "step": step,
-                                                                  "train_settings": settings.to_json()})
+                                                                  "train_settings": settings.to_json(),
+                                                                  "precision": precision,
+                                                                  "cpu": cpu_info().describe()})
             if writer:
                 writer.writerow([step, epoch, f"{lr:.3g}", f"{last_loss:.5f}", *(f"{s:.5f}" for s in stages),
                                  *crop, f"{time.monotonic() - t0:.3f}", val])
@@ -424,13 +445,13 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
             bar.update(1)
             bar.set_postfix(loss=f"{last_loss:.3f}", crop=f"{crop[0]}x{crop[1]}")
             if rank == 0 and time.monotonic() - last_ckpt >= settings.checkpoint_every_s:
-                _save_checkpoint(ckpt_path, model, optimizer, step, best, settings)
+                _save_checkpoint(ckpt_path, model, optimizer, step, best, settings, precision)
                 last_ckpt = time.monotonic()
         if rank == 0:
-            _save_checkpoint(ckpt_path, model, optimizer, step, best, settings)
+            _save_checkpoint(ckpt_path, model, optimizer, step, best, settings, precision)
     finally:
         bar.close()
         if metrics:
             metrics.close()
     return {"step": step, "total_steps": total, "last_loss": last_loss, "best_val_epe": best, "out_dir": str(out),
-            "cache_dir": str(cache)}
+            "cache_dir": str(cache), "precision": precision}

@@ -68,7 +68,11 @@ def test_scores_known_offsets_and_resumes(dataset, tmp_path):
     with open(csv_path) as fh:
         table = list(csv.DictReader(fh))
     assert tuple(table[0]) == CSV_COLUMNS and len(table) == 4
+    from hybridstereo import cpu_info
+
+    assert {r["cpu"] for r in table} == {cpu_info().model} and {r["precision"] for r in table} == {""}
     text = md_path.read_text()
+    assert f"CPU: {cpu_info().describe()}" in text
     assert "### By light" in text and "### Per sequence" in text and "off_by_2" in text
 
 

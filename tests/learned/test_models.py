@@ -9,6 +9,7 @@ from hybridstereo.learned import (COST_VOLUMES, ActiveEventNet, ActiveEventNetPl
                                   CostVolume, ModelSettingsError)
 from hybridstereo.learned._aggregation import linear_upsample_matrix, upsample_cost
 
+from ..conftest import requires_bf16
 from .conftest import randomise_batchnorm, small_pair
 
 
@@ -221,17 +222,32 @@ def test_folded_batchnorm_gives_the_same_output():
             n_bn = sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
             folded = fold_batchnorm(net)(*inputs)
             fused = fuse_activations(net)(*inputs)
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                fused_bf16 = net(*inputs)
         left_bn = sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
         assert left_bn < n_bn / 4  # nearly every BatchNorm follows a convolution in a Sequential
         assert sum(isinstance(m, FusedConvActivation) for m in net.modules()) > 20
         assert torch.allclose(plain, folded, atol=1e-3), float((plain - folded).abs().max())
         assert torch.allclose(plain, fused, atol=1e-3), float((plain - fused).abs().max())
-        assert float((plain - fused_bf16).abs().mean()) < 0.5  # bf16 through the fused path still works
     for rewrite in (fold_batchnorm, fuse_activations):
         with pytest.raises(ModelSettingsError, match="training mode"):
             rewrite(ActiveEventNet(max_disp=48))
+
+
+
+@requires_bf16
+def test_fused_network_runs_in_bf16():
+    from hybridstereo.learned import fuse_activations
+
+    from .conftest import randomise_batchnorm, small_pair
+
+    torch.manual_seed(3)
+    net = randomise_batchnorm(ActiveEventNet(max_disp=48)).eval()
+    left, right = small_pair(seed=8)
+    with torch.no_grad():
+        plain = net(left, right)
+        fuse_activations(net)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            fused_bf16 = net(left, right)
+    assert float((plain - fused_bf16).abs().mean()) < 0.5  # bf16 through the fused path still works
 
 
 def test_soft_argmin_equals_the_softmax_formula():

@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from hybridstereo import ShapeError
+from hybridstereo import ShapeError, UnsupportedPrecisionError
 from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, MissingWeightsError, ModelSettingsError,
                                   WeightsError, load_weights, pad_for_network, predict, save_weights)
 from hybridstereo.learned import _weights
 from hybridstereo.synthetic import blinking_dot_pair
 
+from ..conftest import requires_bf16
 from .conftest import randomise_batchnorm, small_pair
 
 
@@ -44,9 +45,19 @@ def test_predict_pads_and_crops_back(tiny_net):
     assert torch.equal(left, small_pair(height=60, width=120)[0])  # caller's tensor unchanged
 
 
+def test_predict_auto_precision_is_fp32_without_amx(tiny_net, monkeypatch):
+    left, right = small_pair()
+    fp32 = predict(left, right, model=tiny_net, precision="fp32")
+    monkeypatch.setenv("HYBRIDSTEREO_NO_BF16", "1")  # any CPU now behaves as one without bf16
+    assert np.allclose(predict(left, right, model=tiny_net), fp32, atol=1e-5)  # the default is "auto"
+    with pytest.raises(UnsupportedPrecisionError, match="HYBRIDSTEREO_NO_BF16.*fp32"):
+        predict(left, right, model=tiny_net, precision="bf16")
+
+
+@requires_bf16
 def test_predict_bf16_is_close_to_fp32(tiny_net):
     left, right = small_pair()
-    fp32 = predict(left, right, model=tiny_net)
+    fp32 = predict(left, right, model=tiny_net, precision="fp32")
     bf16 = predict(left, right, model=tiny_net, precision="bf16")
     assert bf16.dtype == np.float32
     assert np.abs(bf16 - fp32).mean() < 1.0

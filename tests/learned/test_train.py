@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 import torch
 
+from hybridstereo import UnsupportedPrecisionError, cpu_info, resolve_precision
 from hybridstereo.io.dataset import SequenceWriter, open_sequence
 from hybridstereo.learned import ModelSettingsError, load_weights
 from hybridstereo.learned._data import CachedSplit, precompute_split
+from hybridstereo.learned._weights import read_weights
 from hybridstereo.learned._train import TrainSettings, paper_loss, parse_budget, train
 from hybridstereo.synthetic import blinking_dot_pair
 
@@ -92,8 +94,31 @@ def test_resume_is_bit_exact(dataset, tmp_path):
     assert rows[1]["val_epe"] and float(rows[1]["val_epe"]) >= 0
     best = load_weights(tmp_path / "split" / "best.safetensors")
     assert best.settings.max_disp == 16
+    # "auto" was resolved once and stored beside the CPU that ran it
+    assert settings.precision == "auto" and first["precision"] == second["precision"] == resolve_precision("auto")
+    assert a["precision"] == first["precision"] and a["cpu"] == cpu_info().describe()
+    meta = read_weights(tmp_path / "split" / "best.safetensors")[1]
+    assert meta["precision"] == first["precision"] and meta["cpu"] == cpu_info().describe()
     with pytest.raises(ModelSettingsError, match="other settings"):
         train(tiny(seed=8), dataset, tmp_path / "split", cache_dir=tmp_path / "cache", budget_steps=1, progress=False)
+
+
+def test_resume_keeps_the_precision_the_run_started_with(dataset, tmp_path, monkeypatch):
+    settings = tiny(epochs=1)
+    train(settings, dataset, tmp_path / "run", cache_dir=tmp_path / "cache", budget_steps=1, progress=False)
+    path = tmp_path / "run" / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=True)
+    ckpt["precision"] = "bf16"  # as if started on a CPU with AMX-BF16
+    torch.save(ckpt, path)
+    monkeypatch.setenv("HYBRIDSTEREO_NO_BF16", "1")  # resumed where bf16 cannot run: it says so
+    with pytest.raises(UnsupportedPrecisionError, match="started in bf16.*HYBRIDSTEREO_NO_BF16"):
+        train(settings, dataset, tmp_path / "run", cache_dir=tmp_path / "cache", budget_steps=1, progress=False)
+    monkeypatch.delenv("HYBRIDSTEREO_NO_BF16")
+    ckpt["precision"] = "fp32"
+    torch.save(ckpt, path)
+    resumed = train(settings, dataset, tmp_path / "run", cache_dir=tmp_path / "cache", budget_steps=1,
+                    progress=False)
+    assert resumed["precision"] == "fp32" and resumed["step"] == 2
 
 
 def test_plus_trains_and_cli(dataset, tmp_path):
