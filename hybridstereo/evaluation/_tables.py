@@ -8,6 +8,7 @@ import statistics
 from collections import defaultdict
 from pathlib import Path
 
+from .._atomic import atomic_output
 from ._runner import average_frames
 
 #: Columns of ``results.csv``, in order (rates are fractions, ms is the median per label).
@@ -26,21 +27,32 @@ def _fmt(value, digits: int = 3) -> str:
 
 
 def write_csv(rows: list[dict], path, *, threads: int) -> None:
-    """One row per (sequence, method) with :data:`CSV_COLUMNS`."""
-    with open(path, "w", newline="") as fh:
+    """One row per (sequence, method) with :data:`CSV_COLUMNS` (replaces ``path`` atomically)."""
+    with atomic_output(path, overwrite=True) as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction="ignore")
         writer.writeheader()
         for row in rows:
             writer.writerow({**row, "threads": threads})
 
 
+def _plain(value) -> bool:
+    """A value a table can group by: a string, a bool or a finite number (not a list, dict, None or NaN)."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    return isinstance(value, (str, int))
+
+
 def group_rows(rows: list[dict], key) -> dict:
-    """Pool the frames of rows sharing ``key(row)`` per method: {(group, method): metrics}."""
+    """Pool the frames of rows sharing ``key(row)`` per method: {(group, method): metrics}.
+
+    Rows whose key is not a plain value (:func:`_plain`: e.g. a nested object of another tool's
+    ``meta.json``, or None) are left out of the grouping.
+    """
     frames = defaultdict(list)
     runtimes = defaultdict(list)
     for row in rows:
         group = key(row)
-        if group is None:
+        if not _plain(group):
             continue
         frames[(group, row["method"])].extend(row["frames"])
         runtimes[(group, row["method"])].extend(f["ms"] for f in row["frames"])
@@ -87,7 +99,7 @@ def markdown_report(rows: list[dict], *, device: str, threads: int, max_disp: fl
     lines += _table("Overall", ["method", *_METRIC_HEADER, "params"],
                     [[m, *_metric_cells(overall[("all", m)]), _fmt(params[m])] for m in methods])
     for key in SCENARIO_KEYS:
-        groups = group_rows(rows, lambda r, key=key: r.get("meta", {}).get(key))
+        groups = group_rows(rows, lambda r, key=key: r["meta"].get(key) if isinstance(r.get("meta"), dict) else None)
         values = list(dict.fromkeys(g for g, _ in groups))
         if len(values) < 2:
             continue
@@ -100,9 +112,11 @@ def markdown_report(rows: list[dict], *, device: str, threads: int, max_disp: fl
 
 
 def write_reports(rows: list[dict], out_dir, *, device: str, threads: int, max_disp: float) -> tuple[Path, Path]:
-    """Write ``results.csv`` and ``results.md`` into ``out_dir``; returns both paths."""
+    """Write ``results.csv`` and ``results.md`` into ``out_dir`` (each replaced atomically); returns both paths."""
     out = Path(out_dir)
     csv_path, md_path = out / "results.csv", out / "results.md"
     write_csv(rows, csv_path, threads=threads)
-    md_path.write_text(markdown_report(rows, device=device, threads=threads, max_disp=max_disp))
+    text = markdown_report(rows, device=device, threads=threads, max_disp=max_disp)
+    with atomic_output(md_path, overwrite=True) as tmp:
+        tmp.write_text(text)
     return csv_path, md_path

@@ -1,0 +1,136 @@
+"""Atomic outputs: write under a unique temporary name beside the target, rename it into place when complete.
+
+A reader (or a rerun) sees either the old target or the complete new one, never a partial file.
+Temporary names are ``.<target name>.partial-<pid>-<random>``; a writer killed before the rename
+leaves one behind, and the next writer of the same target removes those whose process is gone.
+Without ``overwrite`` the final step is a no-clobber link, so of two writers racing for one new
+target exactly one succeeds.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import glob
+import os
+import shutil
+import uuid
+from pathlib import Path
+
+PARTIAL_MARK = ".partial-"
+#: errno values that mean "the device is full" (EFBIG: the file-size limit, e.g. ``ulimit -f``).
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+def partial_path(target) -> Path:
+    """A fresh temporary name beside ``target``, tagged with this process id."""
+    target = Path(target)
+    return target.with_name(f".{target.name}{PARTIAL_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
+
+
+def remove_stale_partials(target) -> list[Path]:
+    """Delete the temporary files/folders of ``target`` left by writers that no longer run; returns them."""
+    target = Path(target)
+    removed = []
+    for p in target.parent.glob(f".{glob.escape(target.name)}{PARTIAL_MARK}*"):
+        pid = p.name[len(target.name) + 1 + len(PARTIAL_MARK):].split("-", 1)[0]
+        if not pid.isdigit() or (int(pid) != os.getpid() and not _alive(int(pid))):
+            _remove(p)
+            removed.append(p)
+    return removed
+
+
+def check_target(target, overwrite: bool, error: type[Exception]) -> Path:
+    """``target`` as a Path after the overwrite rule: an existing target needs ``overwrite=True``."""
+    target = Path(target)
+    if not overwrite and os.path.lexists(target):
+        raise error(f"{target}: already exists; pass overwrite=True (--overwrite) to replace it")
+    return target
+
+
+def publish(tmp: Path, target: Path, *, overwrite: bool, error: type[Exception]) -> None:
+    """Move the complete ``tmp`` (file or folder) onto ``target`` in one rename.
+
+    Without ``overwrite`` a file is hard-linked (fails when ``target`` exists, so one racing
+    writer wins) and a folder renamed only when nothing is there yet.
+    """
+    if overwrite:
+        if tmp.is_dir() and target.is_dir() and not target.is_symlink():
+            trash = partial_path(target)  # a non-empty folder cannot be renamed onto: swap it out first
+            os.rename(target, trash)
+            os.rename(tmp, target)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.replace(tmp, target)
+        return
+    if tmp.is_dir():
+        if os.path.lexists(target):
+            raise error(f"{target}: appeared while writing; not replaced (pass overwrite=True to replace it)")
+        os.rename(tmp, target)
+        return
+    try:
+        os.link(tmp, target)
+    except FileExistsError:
+        raise error(f"{target}: appeared while writing; not replaced (pass overwrite=True to replace it)") from None
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK):
+            raise
+        if os.path.lexists(target):  # a file system without hard links: check, then rename
+            raise error(f"{target}: appeared while writing; not replaced (pass overwrite=True to replace it)") from None
+        os.replace(tmp, target)
+        return
+    os.unlink(tmp)
+
+
+def storage_error(target, exc: OSError, error: type[Exception]) -> Exception:
+    """The typed ``error`` for an OSError raised while writing ``target`` (full disk named as such)."""
+    if exc.errno in _FULL:
+        return error(f"{target}: no space left on the device ({os.strerror(exc.errno)}); nothing was written")
+    return error(f"{target}: cannot write: {exc.strerror or exc}")
+
+
+@contextlib.contextmanager
+def atomic_output(target, *, overwrite: bool = False, error: type[Exception] = OSError):
+    """Context manager yielding a temporary path to write ``target`` at; renamed into place on success.
+
+    Parameters
+    ----------
+    target : path-like
+        Final file or folder. It must not exist unless ``overwrite``.
+    overwrite : bool
+        Replace an existing target (atomically).
+    error : exception class
+        Raised (with the target named) for an existing target and for storage failures: a full
+        disk, a read-only or missing folder. The temporary file is removed in every failure.
+    """
+    target = check_target(target, overwrite, error)
+    if not target.parent.is_dir():
+        raise error(f"{target}: the folder {target.parent} does not exist")
+    remove_stale_partials(target)
+    tmp = partial_path(target)
+    try:
+        yield tmp
+        publish(tmp, target, overwrite=overwrite, error=error)
+    except BaseException as exc:
+        _remove(tmp)
+        if isinstance(exc, OSError) and exc.errno is not None:  # from the system, not one of our messages
+            raise storage_error(target, exc, error) from exc
+        raise
