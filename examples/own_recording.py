@@ -46,7 +46,8 @@ def make_sample(out: Path) -> None:
     result = simulate_sequence(SimulationSettings.from_preset("indoor", duration_s=1.0, seed=0))
     out.mkdir(parents=True, exist_ok=True)
     size = (result.left.width, result.left.height)
-    with Aedat4Writer(out / "stereo.aedat4", {"DAVIS346_LEFT": size, "DAVIS346_RIGHT": size}) as writer:
+    with Aedat4Writer(out / "stereo.aedat4", {"DAVIS346_LEFT": size, "DAVIS346_RIGHT": size},
+                      overwrite=True) as writer:
         writer.append_events("DAVIS346_LEFT", result.left)
         writer.append_events("DAVIS346_RIGHT", result.right)
     result.calibration.to_yaml(out / "cam_to_cam.yaml")

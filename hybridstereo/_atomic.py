@@ -4,7 +4,8 @@ A reader (or a rerun) sees either the old target or the complete new one, never 
 Temporary names are ``.<target name>.partial-<pid>-<random>``; a writer killed before the rename
 leaves one behind, and the next writer of the same target removes those whose process is gone.
 Without ``overwrite`` the final step is a no-clobber link, so of two writers racing for one new
-target exactly one succeeds.
+target exactly one succeeds. Files are not fsynced: this protects against killed and failing
+processes, not against a power cut.
 """
 
 from __future__ import annotations
@@ -22,10 +23,10 @@ PARTIAL_MARK = ".partial-"
 _FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
 
-def partial_path(target) -> Path:
-    """A fresh temporary name beside ``target``, tagged with this process id."""
+def partial_path(target, suffix: str = "") -> Path:
+    """A fresh temporary name beside ``target``, tagged with this process id (``suffix`` appended)."""
     target = Path(target)
-    return target.with_name(f".{target.name}{PARTIAL_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    return target.with_name(f".{target.name}{PARTIAL_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}{suffix}")
 
 
 def _alive(pid: int) -> bool:
@@ -107,9 +108,11 @@ def storage_error(target, exc: OSError, error: type[Exception]) -> Exception:
     return error(f"{target}: cannot write: {exc.strerror or exc}")
 
 
-@contextlib.contextmanager
-def atomic_output(target, *, overwrite: bool = False, error: type[Exception] = OSError):
-    """Context manager yielding a temporary path to write ``target`` at; renamed into place on success.
+class PendingOutput:
+    """A target being written under a temporary name (:attr:`tmp`) until :meth:`commit` renames it into place.
+
+    Creating one applies the overwrite rule, checks the folder and removes stale temporaries of
+    dead writers of the same target.
 
     Parameters
     ----------
@@ -118,19 +121,54 @@ def atomic_output(target, *, overwrite: bool = False, error: type[Exception] = O
     overwrite : bool
         Replace an existing target (atomically).
     error : exception class
-        Raised (with the target named) for an existing target and for storage failures: a full
-        disk, a read-only or missing folder. The temporary file is removed in every failure.
+        Raised, naming the target, for an existing target and for storage failures (a full disk,
+        a read-only or missing folder); the temporary is removed in every failure.
+    suffix : str
+        Appended to the temporary name (for libraries that insist on an extension).
     """
-    target = check_target(target, overwrite, error)
-    if not target.parent.is_dir():
-        raise error(f"{target}: the folder {target.parent} does not exist")
-    remove_stale_partials(target)
-    tmp = partial_path(target)
-    try:
-        yield tmp
-        publish(tmp, target, overwrite=overwrite, error=error)
-    except BaseException as exc:
-        _remove(tmp)
+
+    def __init__(self, target, *, overwrite: bool = False, error: type[Exception] = OSError, suffix: str = ""):
+        self.target = check_target(target, overwrite, error)
+        self.overwrite, self.error = overwrite, error
+        if not self.target.parent.is_dir():
+            raise error(f"{self.target}: the folder {self.target.parent} does not exist")
+        remove_stale_partials(self.target)
+        self.tmp = partial_path(self.target, suffix)
+
+    def failed(self, exc: BaseException) -> BaseException:
+        """Remove the temporary; the exception to raise for ``exc`` (OSErrors become :attr:`error`)."""
+        self.discard()
         if isinstance(exc, OSError) and exc.errno is not None:  # from the system, not one of our messages
-            raise storage_error(target, exc, error) from exc
-        raise
+            return storage_error(self.target, exc, self.error)
+        return exc
+
+    def commit(self) -> None:
+        """Rename the complete temporary onto the target."""
+        try:
+            publish(self.tmp, self.target, overwrite=self.overwrite, error=self.error)
+        except BaseException as exc:
+            failure = self.failed(exc)
+            if failure is exc:
+                raise
+            raise failure from exc
+
+    def discard(self) -> None:
+        """Remove the temporary (idempotent)."""
+        _remove(self.tmp)
+
+
+@contextlib.contextmanager
+def atomic_output(target, *, overwrite: bool = False, error: type[Exception] = OSError, suffix: str = ""):
+    """Context manager yielding a temporary path to write ``target`` at; renamed into place on success.
+
+    Arguments as :class:`PendingOutput`.
+    """
+    out = PendingOutput(target, overwrite=overwrite, error=error, suffix=suffix)
+    try:
+        yield out.tmp
+    except BaseException as exc:
+        failure = out.failed(exc)
+        if failure is exc:
+            raise
+        raise failure from exc
+    out.commit()

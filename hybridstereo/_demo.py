@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._atomic import atomic_output
+
 #: Scenes of the demo: the same room with the projector on and off (DESIGN §8: structured light
 #: is the largest single effect in slow or static scenes).
 DEMO_SCENES = (("indoor", True), ("indoor", False))
@@ -105,10 +107,11 @@ def run_demo(out_dir, *, duration_s: float = 0.4, seed: int = 0, log=print) -> l
              "bins of 50 ms ending at each label).", "",
              "Figures: `representations.png`, `figures/`. Full tables: `results.md`, `results.csv`.", ""]
     lines += md_path.read_text().splitlines()[2:]
-    (out / "report.md").write_text("\n".join(lines) + "\n")
-    (out / "metrics.json").write_text(json.dumps(
-        {f"{s}:{m}": {k: r[k] for k in ("epe", "rmse", "d1", "bad1", "bad2", "bad3", "density", "ms")}
-         for (s, m), r in summary.items()}, indent=2))
+    metrics = {f"{s}:{m}": {k: r[k] for k in ("epe", "rmse", "d1", "bad1", "bad2", "bad3", "density", "ms")}
+               for (s, m), r in summary.items()}
+    for name, text in (("report.md", "\n".join(lines) + "\n"), ("metrics.json", json.dumps(metrics, indent=2))):
+        with atomic_output(out / name, overwrite=True) as tmp:
+            tmp.write_text(text)
     for r in rows:
         log(f"[demo] {r['sequence']:<38} {r['method']:<20} EPE {r['epe']:.3f} px  D1 {r['d1']:.3f}  "
             f"density {r['density']:.3f}  {r['ms']:.1f} ms")

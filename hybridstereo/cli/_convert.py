@@ -15,7 +15,9 @@ def register(subparsers) -> argparse.ArgumentParser:
         help="convert an event recording (AEDAT4, DSEC/MVSEC h5, ROS bag, npy/npz, text, sequence folder)",
         description="Read any recording hybridstereo.io.open understands and write it as a DSEC events.h5 (.h5), "
                     "a sequence folder (OUT without extension), AEDAT4 (.aedat4), ROS1 bag (.bag), ROS2 bag "
-                    "(--to ros2), .npz or 't x y p' text (.txt/.csv). Absolute times are kept.",
+                    "(--to ros2), .npz or 't x y p' text (.txt/.csv). Absolute times are kept (text: as a "
+                    "'# t_offset_us N' line). OUT is written under a temporary name and renamed when complete; "
+                    "an existing OUT is replaced only with --overwrite.",
     )
     p.add_argument("input", type=Path, help="input file or folder")
     p.add_argument("output", type=Path, help="output file or folder")
@@ -30,6 +32,7 @@ def register(subparsers) -> argparse.ArgumentParser:
                    help="time unit of text/npy input (default: detected)")
     p.add_argument("--window-ms", type=int, default=1000, help="window length for streaming (default 1000 ms)")
     p.add_argument("--no-compression", action="store_true", help="write h5/AEDAT4 uncompressed")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists (atomically)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -55,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         info = convert(args.input, args.output, format=args.to, cameras=args.camera,
                        sensor_size=tuple(args.sensor_size) if args.sensor_size else None,
                        window_us=args.window_ms * 1000, compression=None if args.no_compression else "blosc",
-                       progress=None if bar is None else progress, **options)
+                       progress=None if bar is None else progress, overwrite=args.overwrite, **options)
         if bar is not None:
             bar.close()
     except RecordingError as exc:

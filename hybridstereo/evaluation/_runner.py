@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import statistics
 import time
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Iterable, Protocol
 
 import numpy as np
 
+from .._atomic import atomic_output
 from .._cpu import cpu_info
 from .._errors import ShapeError
 from ..metrics import evaluate
@@ -139,9 +139,8 @@ def evaluate_sequence(recording, method: Method, settings: EvalSettings, *, on_p
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with atomic_output(path, overwrite=True) as tmp:
+        tmp.write_text(text)
 
 
 def run_evaluation(recordings: Iterable[tuple[str, dict, object]], methods: list[Method], out_dir,

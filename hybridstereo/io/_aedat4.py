@@ -19,7 +19,6 @@ timestamp in the file.
 from __future__ import annotations
 
 import gc
-import os
 import struct
 from pathlib import Path
 from typing import Mapping
@@ -27,6 +26,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 
+from .._atomic import PendingOutput
 from ..events import EVENT_DTYPE, EventStream
 from ._errors import RecordingError, where
 from ._recording import (TRIGGER_DTYPE, CameraSource, Recording, check_sensor_size, resolve_sensor_size,
@@ -362,7 +362,9 @@ class Aedat4Writer:
     Parameters
     ----------
     path : path-like
-        Output ``.aedat4``; written as ``.<stem>.partial.aedat4`` and renamed on success.
+        Output ``.aedat4``; written under a temporary name beside it (ending ``.aedat4``) and
+        renamed on success. An existing file is replaced only with ``overwrite=True``; a
+        failure (a full disk included: :class:`RecordingError`) removes the temporary.
     cameras : mapping of str to (width, height)
         Camera names in order (DV names such as ``"DAVIS346_LEFT"``) and sensor sizes.
     frames, triggers : bool
@@ -377,11 +379,14 @@ class Aedat4Writer:
     compression : {"lz4", "zstd", None}
     packet_events : int
         Events per packet (faery backend).
+    overwrite : bool
+        Replace an existing ``path``.
     """
 
     def __init__(self, path, cameras: Mapping[str, tuple[int, int]], *, frames: bool = False,
                  triggers: bool = False, t_offset_us: int = 0, backend: str = "auto",
-                 compression: str | None = "lz4", packet_events: int = DEFAULT_PACKET_EVENTS):
+                 compression: str | None = "lz4", packet_events: int = DEFAULT_PACKET_EVENTS,
+                 overwrite: bool = False):
         if backend not in ("auto", "faery", "dv"):
             raise RecordingError(f"backend must be 'auto', 'faery' or 'dv', got {backend!r}")
         if compression not in ("lz4", "zstd", None):
@@ -399,20 +404,54 @@ class Aedat4Writer:
             raise RecordingError(f"t_offset_us must be a non-negative integer (AEDAT4 times are ≥ 0), got {t_offset_us!r}")
         if not isinstance(packet_events, (int, np.integer)) or packet_events <= 0:
             raise RecordingError(f"packet_events must be a positive integer, got {packet_events!r}")
-        self.path = Path(path)
-        if self.path.suffix.lower() != ".aedat4":
+        if Path(path).suffix.lower() != ".aedat4":
             raise RecordingError(f"{where(path)}AEDAT4 output must end in .aedat4 (dv-processing requires it)")
-        self._tmp = self.path.with_name(f".{self.path.stem}.partial.aedat4")
+        self._out = PendingOutput(path, overwrite=overwrite, error=RecordingError, suffix=".aedat4")
+        self.path, self._tmp = self._out.target, self._out.tmp
         self._backend, self._frames, self._triggers = backend, frames, triggers
         self._offset = int(t_offset_us)
         self._packet = int(packet_events)
         self._last = {c: None for c in self._cameras}
         self._last_frame = {c: None for c in self._cameras}
         self._closed = False
+        try:
+            self._open(compression)
+        except BaseException as exc:
+            self._closed = True
+            failure = self._failure(exc)
+            if failure is exc:
+                raise
+            raise failure from exc
+
+    def _failure(self, exc: BaseException) -> BaseException:
+        """Remove the temporary file; the error to raise for ``exc`` (I/O failures become RecordingError)."""
+        if isinstance(exc, RuntimeError):  # faery and dv report I/O errors (a full disk) as RuntimeError
+            self._out.discard()
+            return RecordingError(f"{where(self.path)}writing failed: {exc}; nothing was written")
+        return self._out.failed(exc)
+
+    def _guarded(self, fn, *args) -> None:
+        """Run a write of the encoder; on an I/O failure discard the file and raise RecordingError."""
+        try:
+            fn(*args)
+        except (OSError, RuntimeError) as exc:
+            self._abandon()
+            raise self._failure(exc) from exc
+
+    def _abandon(self) -> None:
+        self._closed = True
+        try:
+            self._finish()
+        except (OSError, RuntimeError):
+            pass  # the file is discarded: its own close errors do not matter
+
+    def _open(self, compression) -> None:
+        backend = self._backend
         if backend == "faery":
             import faery
 
-            desc, self._ids = _faery_description(self._cameras, frames, triggers, self._offset, compression)
+            desc, self._ids = _faery_description(self._cameras, self._frames, self._triggers, self._offset,
+                                                 compression)
             comp = None if compression is None else (faery.aedat.LZ4_DEFAULT if compression == "lz4"
                                                      else faery.aedat.ZSTD_DEFAULT)
             self._enc = faery.aedat.Encoder(self._tmp, desc, comp)
@@ -427,9 +466,9 @@ class Aedat4Writer:
                 cfg = dv.io.MonoCameraWriter.Config(cam, ctype)
                 cfg.addEventStream(size, "events", cam)
                 cfg.addStreamMetadata("events", ("tsOffset", str(self._offset)))
-                if frames:
+                if self._frames:
                     cfg.addFrameStream(size, "frames", cam)
-                if triggers:
+                if self._triggers:
                     cfg.addTriggerStream("triggers", cam)
                 configs.append(cfg)
             if len(configs) == 1:
@@ -474,7 +513,7 @@ class Aedat4Writer:
             arr["t"], arr["x"], arr["y"], arr["p"] = t, events.x, events.y, events.p.astype(bool)
             track = self._ids[(camera, "events")]
             for a in range(0, arr.size, self._packet):
-                self._enc.write(track, arr[a:a + self._packet])
+                self._guarded(self._enc.write, track, arr[a:a + self._packet])
         else:
             dv = _dv()
             store = dv.EventStore()
@@ -482,7 +521,7 @@ class Aedat4Writer:
             for ti, xi, yi, pi in zip(t.tolist(), events.x.tolist(), events.y.tolist(),
                                       (events.p != 0).tolist()):
                 push(ti, xi, yi, pi)
-            self._dv_writers[camera].writeEvents(store, "events")
+            self._guarded(self._dv_writers[camera].writeEvents, store, "events")
 
     def add_frame(self, camera: str, t_us: int, image) -> None:
         """Add an APS frame (uint8 [H, W]) at ``t_us`` (stream time; frames in time order)."""
@@ -497,7 +536,7 @@ class Aedat4Writer:
         if t < 0 or (self._last_frame[camera] is not None and t < self._last_frame[camera]):
             raise RecordingError(f"add_frame({camera!r}): t_us={t_us} is negative or before the previous frame")
         self._last_frame[camera] = t
-        self._dv_writers[camera].writeFrame(_dv().Frame(t, np.ascontiguousarray(img)), "frames")
+        self._guarded(self._dv_writers[camera].writeFrame, _dv().Frame(t, np.ascontiguousarray(img)), "frames")
 
     def add_triggers(self, camera: str, t_us, types) -> None:
         """Add trigger records: ``t_us`` int [K] (stream time), ``types`` DV TriggerType values [K]."""
@@ -517,12 +556,12 @@ class Aedat4Writer:
         if self._backend == "faery":
             arr = np.empty(t.size, dtype=[("t", "<u8"), ("source", "u1")])
             arr["t"], arr["source"] = ta, ty
-            self._enc.write(self._ids[(camera, "triggers")], arr)
+            self._guarded(self._enc.write, self._ids[(camera, "triggers")], arr)
         else:
             dv = _dv()
             w = self._dv_writers[camera]
             for ti, yi in zip(ta.tolist(), ty.tolist()):
-                w.writeTrigger(dv.Trigger(ti, dv.TriggerType(yi)), "triggers")
+                self._guarded(w.writeTrigger, dv.Trigger(ti, dv.TriggerType(yi)), "triggers")
 
     def _finish(self) -> None:
         if self._backend == "faery":
@@ -538,16 +577,17 @@ class Aedat4Writer:
         if self._closed:
             return
         self._closed = True
-        self._finish()
-        os.replace(self._tmp, self.path)
+        try:
+            self._finish()
+        except (OSError, RuntimeError) as exc:
+            raise self._failure(exc) from exc
+        self._out.commit()
 
     def abort(self) -> None:
-        """Discard the partial file."""
+        """Discard the temporary file."""
         if not self._closed:
-            self._closed = True
-            self._finish()
-        if self._tmp.exists():
-            self._tmp.unlink()
+            self._abandon()
+        self._out.discard()
 
     def __enter__(self):
         return self
@@ -562,7 +602,7 @@ class Aedat4Writer:
 
 def write_aedat4(path, streams: Mapping[str, EventStream], *, frames: Mapping[str, list] | None = None,
                  triggers: Mapping[str, np.ndarray] | None = None, t_offset_us: int = 0, backend: str = "auto",
-                 compression: str | None = "lz4", chunk_events: int = 1 << 20) -> None:
+                 compression: str | None = "lz4", chunk_events: int = 1 << 20, overwrite: bool = False) -> None:
     """Write whole streams (dict camera -> EventStream) to AEDAT4; see :class:`Aedat4Writer`.
 
     ``frames``: camera -> list of ``(t_us, uint8 [H, W])``; ``triggers``: camera ->
@@ -574,7 +614,7 @@ def write_aedat4(path, streams: Mapping[str, EventStream], *, frames: Mapping[st
     triggers = dict(triggers or {})
     with Aedat4Writer(path, {c: (s.width, s.height) for c, s in streams.items()}, frames=bool(frames),
                       triggers=bool(triggers), t_offset_us=t_offset_us, backend=backend,
-                      compression=compression) as w:
+                      compression=compression, overwrite=overwrite) as w:
         for cam, s in streams.items():
             for a in range(0, len(s), chunk_events):
                 w.append_events(cam, s[a:a + chunk_events])

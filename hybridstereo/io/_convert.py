@@ -7,6 +7,7 @@ from typing import Callable
 
 import numpy as np
 
+from .._atomic import check_target
 from ..events import EventStream
 from ._errors import RecordingError, where
 from ._open import open as open_recording
@@ -40,7 +41,8 @@ def _windows(rec, camera, window_us):
 
 
 def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us: int = 1_000_000,
-            cameras=None, compression: str | None = "blosc", progress: Callable | None = None, **open_options) -> dict:
+            cameras=None, compression: str | None = "blosc", progress: Callable | None = None,
+            overwrite: bool = False, **open_options) -> dict:
     """Convert a recording, window by window where the output allows (bounded memory).
 
     Parameters
@@ -58,6 +60,11 @@ def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us:
         ``progress(n_done_windows, n_total_windows)`` after each window (the CLI passes tqdm).
     window_us : int
         Window length used to stream h5/sequence/AEDAT4 outputs.
+    overwrite : bool
+        Replace an existing ``dst`` (else :class:`RecordingError`). Every output is written under a
+        temporary name beside ``dst`` and renamed into place when complete, so an interrupted or
+        failed conversion leaves the previous ``dst`` (or none) and of two conversions racing for one
+        new ``dst`` exactly one succeeds.
 
     Returns
     -------
@@ -67,10 +74,10 @@ def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us:
     Notes
     -----
     Absolute times are kept: output t + its offset = input t + ``Recording.t_offset_us``
-    (text output has no offset field and holds the input's relative t).
+    (text output stores the offset as a ``# t_offset_us N`` line).
     """
     fmt = output_format(dst, format)
-    dst = Path(dst)
+    dst = check_target(dst, overwrite, RecordingError)
     if not isinstance(window_us, (int, np.integer)) or window_us <= 0:
         raise RecordingError(f"window_us must be a positive integer, got {window_us!r}")
     with open_recording(src, sensor_size=sensor_size, **open_options) as rec:
@@ -100,7 +107,8 @@ def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us:
 
             (c,) = cams
             w_, h_ = rec.camera_sensor_size(c)
-            with H5EventWriter(dst, width=w_, height=h_, t_offset_us=offset, compression=compression) as w:
+            with H5EventWriter(dst, width=w_, height=h_, t_offset_us=offset, compression=compression,
+                               overwrite=overwrite) as w:
                 for s in windows(c):
                     w.append(s.shift_time(offset))
                     counts[c] += len(s)
@@ -116,7 +124,8 @@ def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us:
                                          "holds cameras left/right")
                 sides[c] = side
             w_, h_ = rec.sensor_size
-            with SequenceWriter(dst, width=w_, height=h_, t_offset_us=offset, compression=compression) as w:
+            with SequenceWriter(dst, width=w_, height=h_, t_offset_us=offset, compression=compression,
+                                overwrite=overwrite) as w:
                 for c in cams:
                     for s in windows(c):
                         w.append_events(sides[c], s.shift_time(offset))
@@ -133,7 +142,7 @@ def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us:
             has_frames, has_triggers = any(frames.values()), any(len(t) for t in triggers.values())
             with Aedat4Writer(dst, {c: rec.camera_sensor_size(c) for c in cams}, frames=has_frames,
                               triggers=has_triggers, t_offset_us=offset,
-                              compression="lz4" if compression else None) as w:
+                              compression="lz4" if compression else None, overwrite=overwrite) as w:
                 for c in cams:
                     for s in windows(c):
                         w.append_events(c, s)
@@ -147,7 +156,7 @@ def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us:
 
             topics = {c: (c if c.startswith("/") else f"/{c}/events") for c in cams}
             with BagWriter(dst, {topics[c]: rec.camera_sensor_size(c) for c in cams}, t_offset_us=offset,
-                           ros=fmt) as w:
+                           ros=fmt, overwrite=overwrite) as w:
                 for c in cams:
                     for s in windows(c):
                         w.append_events(topics[c], s)
@@ -161,11 +170,12 @@ def convert(src, dst, *, format: str | None = None, sensor_size=None, window_us:
             if fmt == "npz":
                 from ._text import write_npz
 
-                write_npz(dst, {c.strip("/").replace("/", "_"): s for c, s in streams.items()}, t_offset_us=offset)
+                write_npz(dst, {c.strip("/").replace("/", "_"): s for c, s in streams.items()}, t_offset_us=offset,
+                          overwrite=overwrite)
             else:
                 from ._text import write_text
 
-                write_text(dst, next(iter(streams.values())), t_unit="us")
+                write_text(dst, next(iter(streams.values())), t_unit="us", t_offset_us=offset, overwrite=overwrite)
         info = {"format": fmt, "cameras": cams, "events": counts, "t_offset_us": offset}
         if hasattr(rec, "t_unit"):
             info["t_unit"] = rec.t_unit

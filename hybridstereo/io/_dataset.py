@@ -18,13 +18,12 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import uuid
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 
+from .._atomic import PendingOutput, check_target, storage_error
 from ..events import EventStream
 from ._errors import RecordingError, where
 from ._h5 import DsecH5Source, H5EventWriter
@@ -143,8 +142,9 @@ class SequenceWriter:
     """Write one sequence folder (DESIGN §3) atomically.
 
     Everything goes to a hidden sibling folder that is renamed onto ``seq_dir``
-    when the ``with`` block (or :meth:`close`) succeeds; an exception removes it, so
-    no half-written sequence is ever left.
+    when the ``with`` block (or :meth:`close`) succeeds; an exception (a full disk
+    included: :class:`RecordingError`) removes it, so no half-written sequence is ever
+    left, and the folders of killed writers are removed by the next writer of ``seq_dir``.
 
     Parameters
     ----------
@@ -170,15 +170,16 @@ class SequenceWriter:
     def __init__(self, seq_dir, *, width: int, height: int, t_offset_us: int | None = None,
                  compression: str | None = "blosc", overwrite: bool = False):
         self.width, self.height = check_sensor_size((width, height), seq_dir)
-        self.seq_dir = Path(seq_dir)
-        if self.seq_dir.exists() and not overwrite:
-            raise RecordingError(f"{where(self.seq_dir)}already exists (pass overwrite=True to replace it)")
-        self._overwrite = overwrite
+        self.seq_dir = check_target(seq_dir, overwrite, RecordingError)
         self._compression = compression
         self._t_offset = None if t_offset_us is None else int(t_offset_us)
-        self._tmp = self.seq_dir.parent / f".{self.seq_dir.name}.partial-{uuid.uuid4().hex[:8]}"
-        self.seq_dir.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp.mkdir()
+        try:
+            self.seq_dir.parent.mkdir(parents=True, exist_ok=True)
+            self._out = PendingOutput(self.seq_dir, overwrite=overwrite, error=RecordingError)
+            self._tmp = self._out.tmp
+            self._tmp.mkdir()
+        except OSError as exc:
+            raise storage_error(self.seq_dir, exc, RecordingError) from exc
         self._writers: dict[str, H5EventWriter] = {}
         self._labels: list[int] = []
         self._frames: dict[str, list[int]] = {}
@@ -315,27 +316,21 @@ class SequenceWriter:
                 _write_timestamps(self._tmp / "images" / camera / "timestamps.txt", times)
             meta = {"width": self.width, "height": self.height, "t_offset_us": offset, **self._meta}
             (self._tmp / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
-        except BaseException:
+        except BaseException as exc:
             self.abort()
-            raise
+            failure = self._out.failed(exc)
+            if failure is exc:
+                raise
+            raise failure from exc
         self._done = True
-        if self.seq_dir.exists():
-            if not self._overwrite:
-                shutil.rmtree(self._tmp)
-                raise RecordingError(f"{where(self.seq_dir)}appeared while writing; not replaced")
-            trash = self.seq_dir.parent / f".{self.seq_dir.name}.old-{uuid.uuid4().hex[:8]}"
-            os.rename(self.seq_dir, trash)
-            os.rename(self._tmp, self.seq_dir)
-            shutil.rmtree(trash)
-        else:
-            os.rename(self._tmp, self.seq_dir)
+        self._out.commit()
 
     def abort(self) -> None:
         """Discard everything written so far."""
         for w in self._writers.values():
             w.abort()
         self._done = True
-        shutil.rmtree(self._tmp, ignore_errors=True)
+        self._out.discard()
 
     def __enter__(self):
         return self

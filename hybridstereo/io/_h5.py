@@ -15,11 +15,13 @@ optional ``/davis/<camera>/image_raw`` ``[K, H, W]`` uint8 with ``image_raw_ts``
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
 import numpy as np
 
+from .._atomic import PendingOutput
 from ..events import EVENT_DTYPE, EventStream
 from ._errors import RecordingError, where
 from ._recording import (CameraSource, Recording, check_sensor_size, check_time_base, resolve_sensor_size,
@@ -493,18 +495,76 @@ class _MvsecRecording(Recording):
             self._file.close()
 
 
+class _GuardedFile(io.RawIOBase):
+    """An unbuffered file for HDF5's ``fileobj`` driver that records its first write failure.
+
+    HDF5 cannot close a file after a failed write (a full disk): it retries the flush and the
+    process dies (SIGSEGV/SIGBUS). Here the first OSError is kept in :attr:`failure` and later
+    writes are dropped, so HDF5 closes normally and the writer can report the error and
+    delete the file.
+    """
+
+    def __init__(self, path):
+        super().__init__()
+        self._fh = open(path, "w+b", buffering=0)
+        self.failure: OSError | None = None
+
+    def readable(self):
+        return True
+
+    def writable(self):
+        return True
+
+    def seekable(self):
+        return True
+
+    def seek(self, pos, whence=0):
+        return self._fh.seek(pos, whence)
+
+    def tell(self):
+        return self._fh.tell()
+
+    def readinto(self, buffer):
+        return self._fh.readinto(buffer)
+
+    def _guard(self, fn, *args):
+        if self.failure is None:
+            try:
+                return fn(*args)
+            except OSError as exc:
+                self.failure = exc
+        return None
+
+    def write(self, data):
+        self._guard(self._fh.write, data)
+        return len(data)
+
+    def truncate(self, size=None):
+        self._guard(self._fh.truncate, size)
+        return self._fh.tell() if size is None else size
+
+    def flush(self):
+        self._guard(self._fh.flush)
+
+    def close(self):
+        if not self.closed:
+            super().close()  # flushes first
+            self._fh.close()
+
+
 class H5EventWriter:
     """Write one camera's events to a DSEC-layout HDF5 file in time-ordered chunks.
 
     Memory stays bounded by one chunk: datasets grow as chunks arrive and
-    ``ms_to_idx`` is extended incrementally. The file is written as
-    ``<path>.partial`` and renamed onto ``path`` by :meth:`close`; when used as a
-    context manager, an exception removes the partial file.
+    ``ms_to_idx`` is extended incrementally. The file is written under a temporary
+    name beside ``path`` and renamed onto it by :meth:`close`; when used as a context
+    manager, an exception removes the temporary file. A full disk raises
+    :class:`RecordingError` (the temporary removed), never a crash.
 
     Parameters
     ----------
     path : path-like
-        Output ``.h5`` file (overwritten on success).
+        Output ``.h5`` file; an existing one is replaced only with ``overwrite=True``.
     width, height : int, optional
         Sensor size, stored as root attributes ``width``/``height`` (DSEC itself has
         none); taken from the first stream when omitted.
@@ -517,31 +577,50 @@ class H5EventWriter:
         the plain zstd filter. Both need ``hdf5plugin`` to read.
     chunk_events : int
         HDF5 chunk length in events.
+    overwrite : bool
+        Replace an existing ``path``.
     """
 
     def __init__(self, path, *, width: int | None = None, height: int | None = None,
                  t_offset_us: int | None = None, compression: str | None = "blosc",
-                 chunk_events: int = DEFAULT_CHUNK_EVENTS):
+                 chunk_events: int = DEFAULT_CHUNK_EVENTS, overwrite: bool = False):
         self._filters = _compression_kwargs(compression)
         if not isinstance(chunk_events, (int, np.integer)) or chunk_events <= 0:
             raise RecordingError(f"chunk_events must be a positive integer, got {chunk_events!r}")
         self._size = None if width is None and height is None else check_sensor_size((width, height), path)
-        self.path = Path(path)
-        self._tmp = self.path.with_name(self.path.name + ".partial")
+        self._out = PendingOutput(path, overwrite=overwrite, error=RecordingError)
+        self.path = self._out.target
         self._t_offset = None if t_offset_us is None else int(t_offset_us)
         self._chunk = int(chunk_events)
         self._n = 0
         self._next_ms = 0
         self._last_t = None
         h5py = _h5py()
-        self._f = h5py.File(self._tmp, "w")
+        try:
+            self._raw = _GuardedFile(self._out.tmp)
+        except OSError as exc:
+            raise self._out.failed(exc) from exc
+        try:
+            self._f = h5py.File(self._raw, "w")
+        except BaseException:
+            self._raw.close()
+            self._out.discard()
+            raise
+        self._closed = False
         self._ds = {}
         for k, dt in (("x", np.uint16), ("y", np.uint16), ("t", np.uint32), ("p", np.uint8)):
             self._ds[k] = self._f.create_dataset(f"events/{k}", shape=(0,), maxshape=(None,), dtype=dt,
                                                  chunks=(self._chunk,), **self._filters)
         self._ms = self._f.create_dataset("ms_to_idx", shape=(0,), maxshape=(None,), dtype=np.uint64,
                                           chunks=(1 << 14,), **self._filters)
-        self._closed = False
+        self._check_storage()
+
+    def _check_storage(self) -> None:
+        """Raise the write failure the guarded file recorded, after discarding the file."""
+        if self._raw.failure is not None:
+            failure = self._raw.failure
+            self.abort()
+            raise self._out.failed(failure) from failure
 
     @property
     def num_events(self) -> int:
@@ -598,6 +677,7 @@ class H5EventWriter:
             self._write_ms(idx)
         self._n = b
         self._last_t = int(t[-1])
+        self._check_storage()
 
     def _write_ms(self, idx: np.ndarray) -> None:
         m0 = self._next_ms
@@ -614,16 +694,19 @@ class H5EventWriter:
         if self._size is not None:
             self._f.attrs["width"], self._f.attrs["height"] = self._size
         self._f.close()
+        self._raw.close()
         self._closed = True
-        os.replace(self._tmp, self.path)
+        if self._raw.failure is not None:
+            raise self._out.failed(self._raw.failure) from self._raw.failure
+        self._out.commit()
 
     def abort(self) -> None:
-        """Discard the partial file."""
+        """Discard the temporary file."""
         if not self._closed:
-            self._f.close()
             self._closed = True
-        if self._tmp.exists():
-            self._tmp.unlink()
+            self._f.close()
+            self._raw.close()
+        self._out.discard()
 
     def __enter__(self):
         return self
@@ -637,12 +720,12 @@ class H5EventWriter:
 
 
 def write_h5(path, stream: EventStream, *, t_offset_us: int | None = None, compression: str | None = "blosc",
-             chunk_events: int = DEFAULT_CHUNK_EVENTS) -> None:
+             chunk_events: int = DEFAULT_CHUNK_EVENTS, overwrite: bool = False) -> None:
     """Write one :class:`EventStream` as a DSEC ``events.h5`` (see :class:`H5EventWriter`)."""
     if not isinstance(stream, EventStream):
         raise RecordingError(f"{where(path)}stream must be an EventStream, got {type(stream).__name__}")
     with H5EventWriter(path, width=stream.width, height=stream.height, t_offset_us=t_offset_us,
-                       compression=compression, chunk_events=chunk_events) as w:
+                       compression=compression, chunk_events=chunk_events, overwrite=overwrite) as w:
         step = 1 << 22
         for a in range(0, len(stream), step):
             w.append(stream[a:a + step])

@@ -12,13 +12,14 @@ Event times are converted as ``sec·10⁶ + nsec // 1000`` (exact for µs timest
 
 from __future__ import annotations
 
-import shutil
+import contextlib
 import struct
 from pathlib import Path
 from typing import Mapping
 
 import numpy as np
 
+from .._atomic import PendingOutput
 from ..events import EVENT_DTYPE, EventStream
 from ._errors import RecordingError, where
 from ._recording import CameraSource, Recording, check_sensor_size, resolve_sensor_size, validate_events
@@ -405,14 +406,19 @@ class BagWriter:
     Parameters
     ----------
     path : path-like
-        ``.bag`` file (ROS1) or bag folder (ROS2); must not exist. Removed again when the
-        ``with`` block fails.
+        ``.bag`` file (ROS1) or bag folder (ROS2), written under a temporary name beside it and
+        renamed into place by :meth:`close`; nothing is left when the ``with`` block fails
+        (a full disk raises :class:`RecordingError`).
     topics : mapping of str to (width, height)
         Event topics (e.g. ``/dvs/left/events``) and their sensor sizes.
+    overwrite : bool
+        Replace an existing ``path`` (else it must not exist).
+
+    Absolute times must fit ROS time: below 2^32 s (ROS1, unsigned seconds) or 2^31 s (ROS2).
     """
 
     def __init__(self, path, topics: Mapping[str, tuple[int, int]], *, t_offset_us: int = 0, ros: str = "ros1",
-                 events_per_message: int = 10_000):
+                 events_per_message: int = 10_000, overwrite: bool = False):
         from rosbags import rosbag1, rosbag2
 
         if ros not in ("ros1", "ros2"):
@@ -421,13 +427,22 @@ class BagWriter:
             raise RecordingError("topics must be a non-empty mapping of topic -> (width, height)")
         if not isinstance(events_per_message, (int, np.integer)) or events_per_message <= 0:
             raise RecordingError(f"events_per_message must be a positive integer, got {events_per_message!r}")
-        self.path = Path(path)
-        if self.path.exists():
-            raise RecordingError(f"{where(path)}already exists")
+        if isinstance(t_offset_us, bool) or not isinstance(t_offset_us, (int, np.integer)):
+            raise RecordingError(f"{where(path)}t_offset_us must be an integer (µs), got {t_offset_us!r}")
         self._sizes = {t: check_sensor_size(size, path) for t, size in topics.items()}
         self._offset, self._ros, self._per_message = int(t_offset_us), ros, int(events_per_message)
-        self._writer = rosbag1.Writer(self.path) if ros == "ros1" else rosbag2.Writer(self.path, version=9)
-        self._writer.open()
+        self._max_us = (2**32 if ros == "ros1" else 2**31) * 1_000_000 - 1
+        self._out = PendingOutput(path, overwrite=overwrite, error=RecordingError)
+        self.path = self._out.target
+        tmp = self._out.tmp
+        self._writer = rosbag1.Writer(tmp) if ros == "ros1" else rosbag2.Writer(tmp, version=9)
+        try:
+            self._writer.open()
+        except BaseException as exc:
+            failure = self._out.failed(exc)
+            if failure is exc:
+                raise
+            raise failure from exc
         store = typestore(ros)
         self._conns = {t: self._writer.add_connection(t, EVENT_ARRAY_TYPE, typestore=store) for t in topics}
         self._seq = {t: 0 for t in topics}
@@ -445,9 +460,12 @@ class BagWriter:
                                  f"{self._sizes[topic][0]}x{self._sizes[topic][1]}")
         if len(events) == 0:
             return
-        t0 = int(events.t[0]) + self._offset
+        t0, t1 = int(events.t[0]) + self._offset, int(events.t[-1]) + self._offset
         if t0 < 0:
             raise RecordingError(f"append_events({topic!r}): t + t_offset_us = {t0} < 0; ROS times need t ≥ 0")
+        if t1 > self._max_us:
+            raise RecordingError(f"append_events({topic!r}): t + t_offset_us = {t1} µs is beyond {self._ros.upper()} "
+                                 f"time (at most {self._max_us} µs)")
         if self._last[topic] is not None and t0 < self._last[topic]:
             raise RecordingError(f"append_events({topic!r}): chunk starts before the last written event; "
                                  "append in time order")
@@ -457,23 +475,35 @@ class BagWriter:
             chunk = ev[a:a + self._per_message].copy()
             chunk["t"] += np.int64(self._offset)
             data = encode_event_array(chunk, w, h, seq=self._seq[topic], ros=self._ros)
-            self._writer.write(self._conns[topic], int(chunk["t"][-1]) * 1000, data)
+            try:
+                self._writer.write(self._conns[topic], int(chunk["t"][-1]) * 1000, data)
+            except OSError as exc:
+                self.abort()
+                raise self._out.failed(exc) from exc
             self._seq[topic] += 1
         self._last[topic] = int(ev["t"][-1]) + self._offset
 
     def close(self) -> None:
-        """Finish the bag."""
-        if not self._closed:
-            self._closed = True
+        """Finish the bag and move it into place."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
             self._writer.close()
+        except BaseException as exc:
+            failure = self._out.failed(exc)
+            if failure is exc:
+                raise
+            raise failure from exc
+        self._out.commit()
 
     def abort(self) -> None:
         """Close and delete what was written."""
-        self.close()
-        if self.path.is_dir():
-            shutil.rmtree(self.path)
-        elif self.path.exists():
-            self.path.unlink()
+        if not self._closed:
+            self._closed = True
+            with contextlib.suppress(Exception):  # the bag is discarded: its own close errors do not matter
+                self._writer.close()
+        self._out.discard()
 
     def __enter__(self):
         return self
@@ -487,11 +517,11 @@ class BagWriter:
 
 
 def write_bag(path, streams: Mapping[str, EventStream], *, t_offset_us: int = 0, ros: str = "ros1",
-              events_per_message: int = 10_000) -> None:
+              events_per_message: int = 10_000, overwrite: bool = False) -> None:
     """Write whole streams (dict topic -> EventStream) as ``dvs_msgs/EventArray`` topics; see :class:`BagWriter`."""
     if not isinstance(streams, Mapping) or not streams or not all(isinstance(s, EventStream) for s in streams.values()):
         raise RecordingError("streams must be a non-empty mapping of topic -> EventStream")
     with BagWriter(path, {t: (s.width, s.height) for t, s in streams.items()}, t_offset_us=t_offset_us, ros=ros,
-                   events_per_message=events_per_message) as w:
+                   events_per_message=events_per_message, overwrite=overwrite) as w:
         for topic, s in streams.items():
             w.append_events(topic, s)

@@ -1,7 +1,8 @@
 """Plain event files: ``t x y p`` text/CSV (E2VID / v2e convention) and ``.npy`` / ``.npz`` arrays.
 
-Text: an optional first line ``width height``, optional ``#`` comments, then one
-event a line as ``t x y p`` (whitespace or commas). A header line of column names
+Text: an optional first line ``width height``, optional ``#`` comments (``# t_offset_us N``
+sets the time base: absolute time = t + N µs), then one event a line as ``t x y p``
+(whitespace or commas). A header line of column names
 (e.g. ``t,x,y,p`` or ``x y t p``) sets the column order. Timestamps with a decimal
 point or exponent are seconds, integer ones microseconds (nanoseconds above 10¹⁷);
 the unit found is reported as ``Recording.t_unit``. Polarity 0/1 or -1/+1.
@@ -23,6 +24,7 @@ from typing import Mapping
 
 import numpy as np
 
+from .._atomic import atomic_output
 from ..events import EVENT_DTYPE, EventStream
 from ._errors import RecordingError, where
 from ._recording import ArraySource, Recording, resolve_sensor_size
@@ -31,6 +33,7 @@ _FIELD_ALIASES = {"x": "x", "y": "y", "t": "t", "ts": "t", "timestamp": "t", "ti
                   "p": "p", "pol": "p", "polarity": "p", "polarities": "p"}
 _NS_THRESHOLD = 10**17
 _INT64_MAX = 2**63 - 1
+_OFFSET_COMMENT = re.compile(r"#\s*t_offset_us\s*[:=]?\s*([-+]?\d+)\s*$")
 
 
 class FileRecording(Recording):
@@ -138,11 +141,16 @@ def read_text_recording(path, *, sensor_size=None, t_unit: str | None = None, co
             lines = fh.read().splitlines()
     except (UnicodeDecodeError, OSError) as exc:
         raise RecordingError(f"{where(path)}not a readable text file: {exc}") from None
-    stored, order, first_data = None, columns, None
+    stored, order, first_data, t_offset = None, columns, None, 0
     k = 0
     while k < len(lines):
         line = lines[k].strip()
         if not line or line.startswith("#") or line.startswith("%"):
+            m = _OFFSET_COMMENT.match(line)
+            if m:
+                t_offset = int(m.group(1))
+                if not -_INT64_MAX - 1 <= t_offset <= _INT64_MAX:
+                    raise RecordingError(f"{where(path)}line {k + 1}: t_offset_us {t_offset} does not fit int64 µs")
             k += 1
             continue
         toks = _split(line)
@@ -191,7 +199,7 @@ def read_text_recording(path, *, sensor_size=None, t_unit: str | None = None, co
     events = _build_events(x, y, _to_us(t_raw, unit, path), p, path, camera)
     width, height = resolve_sensor_size(path, stored, sensor_size, _guess([events]),
                                         stored_from="its 'width height' header")
-    src = ArraySource(camera, events, width, height, path=path)
+    src = ArraySource(camera, events, width, height, t_offset_us=t_offset, path=path)
     return FileRecording(path, [src], format="text", t_unit=unit)
 
 
@@ -204,14 +212,21 @@ def _first_bad_row(table) -> int:
     return -1
 
 
-def write_text(path, stream: EventStream, *, t_unit: str = "us", header: bool = True, delimiter: str = " ") -> None:
-    """Write ``t x y p`` lines (``width height`` first when ``header``); ``t_unit`` "us" or "s" (exact decimals)."""
+def write_text(path, stream: EventStream, *, t_unit: str = "us", header: bool = True, delimiter: str = " ",
+               t_offset_us: int = 0, overwrite: bool = False) -> None:
+    """Write ``t x y p`` lines (``width height`` first when ``header``); ``t_unit`` "us" or "s" (exact decimals).
+
+    A non-zero ``t_offset_us`` (µs, absolute time of t = 0) is kept as a ``# t_offset_us N`` line,
+    which the reader applies. The file is written under a temporary name and renamed into place;
+    an existing ``path`` is replaced only with ``overwrite=True``.
+    """
     if not isinstance(stream, EventStream):
         raise RecordingError(f"{where(path)}stream must be an EventStream, got {type(stream).__name__}")
     if t_unit not in ("us", "s"):
         raise RecordingError(f"t_unit must be 'us' or 's', got {t_unit!r}")
     if delimiter not in (" ", ",", "\t"):
         raise RecordingError(f"delimiter must be ' ', ',' or a tab, got {delimiter!r}")
+    t_offset_us = _check_offset(t_offset_us, path)
     t = stream.t
     if t_unit == "s":
         sign = np.where(t < 0, "-", "")
@@ -223,9 +238,11 @@ def write_text(path, stream: EventStream, *, t_unit: str = "us", header: bool = 
     d = delimiter
     lines = np.char.add(np.char.add(np.char.add(t_col, d + ""), np.char.add(stream.x.astype(str), d)),
                         np.char.add(np.char.add(stream.y.astype(str), d), stream.p.astype(str)))
-    with open(path, "w", encoding="ascii") as fh:
+    with atomic_output(path, overwrite=overwrite, error=RecordingError) as tmp, open(tmp, "w", encoding="ascii") as fh:
         if header:
             fh.write(f"{stream.width}{d}{stream.height}\n")
+        if t_offset_us:
+            fh.write(f"# t_offset_us {t_offset_us}\n")
         if lines.size:
             fh.write("\n".join(lines.tolist()))
             fh.write("\n")
@@ -375,17 +392,29 @@ def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, col
     return FileRecording(path, sources, format="npz", t_unit="/".join(sorted(units)))
 
 
+def _check_offset(t_offset_us, path) -> int:
+    if isinstance(t_offset_us, bool) or not isinstance(t_offset_us, (int, np.integer)) \
+            or not -_INT64_MAX - 1 <= int(t_offset_us) <= _INT64_MAX:
+        raise RecordingError(f"{where(path)}t_offset_us must be an int64 integer (µs), got {t_offset_us!r}")
+    return int(t_offset_us)
+
+
 def write_npz(path, streams: Mapping[str, EventStream] | EventStream, *, t_offset_us: int = 0,
-              compressed: bool = True) -> None:
-    """Write streams to ``.npz``: ``<camera>/x, y, t, p, width, height`` plus ``cameras`` and ``t_offset_us``."""
+              compressed: bool = True, overwrite: bool = False) -> None:
+    """Write streams to ``.npz``: ``<camera>/x, y, t, p, width, height`` plus ``cameras`` and ``t_offset_us``.
+
+    Written under a temporary name and renamed into place; an existing ``path`` is replaced only
+    with ``overwrite=True``.
+    """
     if isinstance(streams, EventStream):
         streams = {"events": streams}
     if not isinstance(streams, Mapping) or not streams or not all(isinstance(s, EventStream) for s in streams.values()):
         raise RecordingError("streams must be an EventStream or a non-empty mapping of camera -> EventStream")
-    arrays = {"cameras": np.array(list(streams)), "t_offset_us": np.int64(t_offset_us)}
+    arrays = {"cameras": np.array(list(streams)), "t_offset_us": np.int64(_check_offset(t_offset_us, path))}
     for cam, s in streams.items():
         if "/" in cam:
             raise RecordingError(f"camera name {cam!r} must not contain '/'")
         arrays.update({f"{cam}/x": s.x, f"{cam}/y": s.y, f"{cam}/t": s.t, f"{cam}/p": s.p,
                        f"{cam}/width": np.int64(s.width), f"{cam}/height": np.int64(s.height)})
-    (np.savez_compressed if compressed else np.savez)(path, **arrays)
+    with atomic_output(path, overwrite=overwrite, error=RecordingError) as tmp, open(tmp, "wb") as fh:
+        (np.savez_compressed if compressed else np.savez)(fh, **arrays)

@@ -1,0 +1,74 @@
+"""Atomic outputs: one rule for existing targets, no-clobber publishing, stale temporaries of dead writers only."""
+
+import os
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from hybridstereo._atomic import PendingOutput, atomic_output, partial_path, remove_stale_partials
+
+
+def test_of_two_writers_racing_for_a_new_target_exactly_one_wins(tmp_path):
+    target = tmp_path / "out.txt"
+    outcomes = []
+    barrier = threading.Barrier(2)
+
+    def writer(text):
+        try:
+            with atomic_output(target, error=FileExistsError) as tmp:
+                tmp.write_text(text)
+                barrier.wait()  # both hold a complete temporary before either publishes
+            outcomes.append(text)
+        except FileExistsError as exc:
+            outcomes.append(str(exc))
+
+    threads = [threading.Thread(target=writer, args=(t,)) for t in ("first", "second")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    winners = [o for o in outcomes if o in ("first", "second")]
+    assert len(winners) == 1 and target.read_text() == winners[0]
+    assert [o for o in outcomes if o not in winners][0].endswith("appeared while writing; not replaced "
+                                                                 "(pass overwrite=True to replace it)")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+
+
+def test_existing_target_needs_overwrite_and_is_replaced_whole(tmp_path):
+    target = tmp_path / "out.txt"
+    target.write_text("old")
+    with pytest.raises(FileExistsError, match="already exists; pass overwrite=True"):
+        PendingOutput(target, error=FileExistsError)
+    with pytest.raises(ZeroDivisionError):
+        with atomic_output(target, overwrite=True) as tmp:
+            tmp.write_text("half")
+            1 / 0
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+    folder = tmp_path / "seq"
+    folder.mkdir()
+    (folder / "a").write_text("old")
+    with atomic_output(folder, overwrite=True) as tmp:
+        tmp.mkdir()
+        (tmp / "b").write_text("new")
+    assert sorted(p.name for p in folder.iterdir()) == ["b"]
+
+
+def test_only_temporaries_of_dead_writers_are_removed(tmp_path):
+    target = tmp_path / "out.h5"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = target.with_name(f".out.h5.partial-{int(dead.stdout)}-0000abcd")
+    stale.mkdir()
+    live = partial_path(target)  # this process: still writing
+    live.write_text("x")
+    other = tmp_path / ".other.h5.partial-1-00000000"
+    other.write_text("x")
+    assert remove_stale_partials(target) == [stale]
+    assert live.exists() and other.exists() and not stale.exists()
+    assert str(os.getpid()) in live.name
+
+
+def test_missing_folder_is_the_given_error(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        PendingOutput(tmp_path / "none" / "out.txt", error=ValueError)
