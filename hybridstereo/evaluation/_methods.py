@@ -40,6 +40,9 @@ class StreamMethod:
     device : str
     precision : str or None
         ``"fp32"`` / ``"bf16"`` as resolved for a learned method (None for classical methods).
+    key : dict
+        JSON-able settings that change the method's answers (search range, weights SHA-256,
+        precision, modality, ...): part of the key under which ``eval`` keeps finished results.
     """
 
     name: str
@@ -49,6 +52,7 @@ class StreamMethod:
     parameters: int | None = None
     device: str = "cpu"
     precision: str | None = None
+    key: dict = dataclasses.field(default_factory=dict)
 
     def predict(self, recording, t_us: int, window_us: int) -> np.ndarray:
         start = max(0, t_us - max(self.num_bins * window_us, window_us + self.history_us))
@@ -255,13 +259,34 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
     if name in ("sgbm", "sgm_recon", "census", "census_pattern"):
         factory = {"sgbm": _sgbm, "sgm_recon": _sgm_reconstruction, "census": _census,
                    "census_pattern": _census_pattern}[name]
-        return factory(max_disp)
+        method = factory(max_disp)
+        method.key = {"max_disp": max_disp}
+        return method
+    if name not in METHOD_NAMES:
+        raise ShapeError(f"unknown method {name!r}; choose from {', '.join(METHOD_NAMES)}")
     if name in ("activeeventnet", "activeeventnet_plus"):
-        return _learned(name, weights=weights, precision=precision, device=device)
-    if name in ("activeeventnet_guided", "activeeventnet_plus_guided"):
-        return _learned(name.removesuffix("_guided"), weights=weights, precision=precision, device=device,
-                        guided=True, max_disp=max_disp, guidance=guidance)
-    if name == "activeeventnet_plus_fusion":
-        return _fusion(weights=weights, precision=precision, device=device, modality=modality,
-                       frame_rate_hz=frame_rate_hz)
-    raise ShapeError(f"unknown method {name!r}; choose from {', '.join(METHOD_NAMES)}")
+        method = _learned(name, weights=weights, precision=precision, device=device)
+    elif name in ("activeeventnet_guided", "activeeventnet_plus_guided"):
+        method = _learned(name.removesuffix("_guided"), weights=weights, precision=precision, device=device,
+                          guided=True, max_disp=max_disp, guidance=guidance)
+        method.key = {"max_disp": max_disp, "guidance": repr(guidance)}
+    else:
+        method = _fusion(weights=weights, precision=precision, device=device, modality=modality,
+                         frame_rate_hz=frame_rate_hz)
+        method.key = {"modality": modality, "frame_rate_hz": getattr(method, "frame_rate_hz", None)}
+    from ..learned._weights import shipped_weights_path
+
+    path = shipped_weights_path(name.removesuffix("_guided")) if weights is None else weights
+    method.key.update(weights_sha256=file_sha256(path), precision=method.precision)
+    return method
+
+
+def file_sha256(path) -> str:
+    """Hex SHA-256 of a file's bytes (read in 1 MiB blocks)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

@@ -143,6 +143,15 @@ def _atomic_write_text(path: Path, text: str) -> None:
         tmp.write_text(text)
 
 
+def result_key(method: Method, settings: EvalSettings) -> dict:
+    """What a stored result depends on, as it reads back from JSON (see :func:`run_evaluation`)."""
+    from .. import __version__
+
+    key = {"method": getattr(method, "key", {}), "max_disp": settings.max_disp, "max_labels": settings.max_labels,
+           "window_us": settings.window_us, "version": __version__}
+    return json.loads(json.dumps(key, default=str))
+
+
 def run_evaluation(recordings: Iterable[tuple[str, dict, object]], methods: list[Method], out_dir,
                    settings: EvalSettings = EvalSettings(), *, progress=None,
                    on_prediction=None) -> list[dict]:
@@ -155,7 +164,10 @@ def run_evaluation(recordings: Iterable[tuple[str, dict, object]], methods: list
     methods : list of Method
     out_dir : path
         ``out_dir/partial/<sequence>__<method>.json`` keeps finished pairs, so a
-        rerun skips them.
+        rerun skips them, under a key of everything that changes the numbers (the
+        method's ``key``: search range, weights SHA-256, precision ...; the settings'
+        ``max_disp``, ``max_labels`` and ``window_us``; the library version): a pair
+        stored under another key is computed again.
     progress : callable, optional
         Wraps the iterable of work items (e.g. ``tqdm``).
     on_prediction : callable, optional
@@ -176,9 +188,15 @@ def run_evaluation(recordings: Iterable[tuple[str, dict, object]], methods: list
     opened: dict[str, object] = {}
     for name, meta, opener, method in (progress(work) if progress else work):
         path = partial / f"{name.replace('/', '__')}__{method.name}.json"
+        key = result_key(method, settings)
         if path.is_file():
-            rows.append(json.loads(path.read_text()))
-            continue
+            try:
+                saved = json.loads(path.read_text())
+            except ValueError:
+                saved = None  # a damaged file: computed again
+            if isinstance(saved, dict) and saved.get("key") == key:
+                rows.append(saved)
+                continue
         if name not in opened:
             opened.clear()
             opened[name] = opener()
@@ -191,7 +209,7 @@ def run_evaluation(recordings: Iterable[tuple[str, dict, object]], methods: list
         row = {"sequence": name, "method": method.name, **result["summary"],
                "parameters": method.parameters, "device": method.device,
                "precision": getattr(method, "precision", None), "cpu": cpu_info().model, "meta": meta,
-               "frames": result["frames"]}
+               "frames": result["frames"], "key": key}
         _atomic_write_text(path, json.dumps(row, default=float))
         rows.append(row)
     return rows

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_output
 from ._errors import SimulationError
 from ._settings import APSSettings, RigSettings, SamplingSettings, SimulationSettings
 from ._simulate import Simulator, ideal_calibration, simulation_meta
@@ -183,7 +184,9 @@ def simulate_dataset(out_dir, plan: DatasetPlan | None = None, *, workers: int |
     """Write the default simulated dataset as ``out_dir/{train,val,test}/<sequence>/``.
 
     Resumable: sequences whose folder exists (written atomically, so complete) are skipped.
-    Sequences run in parallel processes.
+    A folder whose ``dataset.json`` records another plan (e.g. another duration) is refused
+    with :class:`SimulationError`, so one dataset never mixes two plans. Sequences run in
+    parallel processes.
 
     Parameters
     ----------
@@ -204,17 +207,31 @@ def simulate_dataset(out_dir, plan: DatasetPlan | None = None, *, workers: int |
     plan = plan or DatasetPlan()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    planned = json.loads(json.dumps(dataclasses.asdict(plan), default=str))
+    index = out / "dataset.json"
+    if index.is_file():
+        try:
+            stored = json.loads(index.read_text()).get("plan")
+        except (ValueError, AttributeError) as exc:
+            raise SimulationError(f"{index}: not a readable dataset index ({exc}); remove it or use another "
+                                  "folder") from None
+        if stored != planned:
+            changed = sorted(k for k in set(stored or {}) | set(planned) if (stored or {}).get(k) != planned.get(k))
+            details = ", ".join(f"{k}: {(stored or {}).get(k)!r} there, {planned.get(k)!r} now" for k in changed)
+            raise SimulationError(f"{out}: holds a dataset of another plan ({details}); write it to another "
+                                  "folder, or delete this one to start again")
     todo = []
     for split, name, job in plan.jobs():
         seq_dir = out / split / name
         if (seq_dir / "meta.json").is_file():
             continue
         todo.append((str(seq_dir), job, split))
-    (out / "dataset.json").write_text(json.dumps({
-        "generator": "hybridstereo.sim", "plan": dataclasses.asdict(plan),
-        "splits": {s: sorted(n for sp, n, _ in plan.jobs() if sp == s) for s in ("train", "val", "test")},
-        "note": "test/middlebury_motorcycle_active comes from a real stereo pair: evaluation only, never training",
-    }, indent=2))
+    with atomic_output(index, overwrite=True) as tmp:
+        tmp.write_text(json.dumps({
+            "generator": "hybridstereo.sim", "plan": planned,
+            "splits": {s: sorted(n for sp, n, _ in plan.jobs() if sp == s) for s in ("train", "val", "test")},
+            "note": "test/middlebury_motorcycle_active comes from a real stereo pair: evaluation only, never training",
+        }, indent=2))
     if not todo:
         return []
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
