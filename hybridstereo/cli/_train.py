@@ -18,7 +18,8 @@ def register(subparsers):
                                             "(resumes from OUT)",
                               description="Train with the paper's loss and schedule; resumes from OUT/checkpoint.pt. "
                                           "Multi-process: torchrun --nproc-per-node N -m hybridstereo train ...")
-    p.add_argument("--data", required=True, metavar="DIR", help="dataset root written by simulate-dataset")
+    p.add_argument("--data", default=None, metavar="DIR",
+                   help="dataset root written by simulate-dataset (not needed with --curriculum 1)")
     p.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder (checkpoint, metrics.csv, best.safetensors)")
     p.add_argument("--cache", default=None, metavar="DIR", help="precomputed representations (default DIR/.cache/...)")
     p.add_argument("--model", default="activeeventnet",
@@ -36,15 +37,23 @@ def register(subparsers):
     p.add_argument("--representation", default="paper_image")
     p.add_argument("--window-us", type=int, default=None, help="bin length (default: label spacing)")
     p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--recipe", choices=["default", "paper"], default="default",
+                   help="default: AdamW, warm-up + cosine in steps, clipping, weight EMA, coarse intermediate "
+                        "stages, augmentation, BatchNorm re-estimation; paper: the paper's Adam and epoch milestones")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--epochs", type=int, default=50)
-    p.add_argument("--lr-milestones", default="10,12,14,16", help="epochs at which lr is halved")
+    p.add_argument("--steps", type=int, default=None, help="run length in optimiser steps (default: --epochs)")
+    p.add_argument("--warmup-steps", type=int, default=100)
+    p.add_argument("--lr-milestones", default="10,12,14,16", help="paper recipe: epochs at which lr is halved")
+    p.add_argument("--curriculum", type=float, default=0.0,
+                   help="fraction of each batch from random-dot scenes rendered as event images (1: only those)")
+    p.add_argument("--ema-decay", type=float, default=0.999)
     p.add_argument("--crop-schedule", default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--val-every", type=int, default=500)
-    p.add_argument("--val-samples", type=int, default=32)
+    p.add_argument("--val-samples", type=int, default=200, help="fixed validation samples (evenly spaced)")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS")
     p.add_argument("--budget", default=None, help="stop this run after N steps ('500', '500steps') or time ('30m', '2h')")
     p.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
@@ -64,14 +73,18 @@ def run(args) -> int:
         torch.set_num_threads(args.threads)
     modality = args.modality or ("events+frames" if args.model == "activeeventnet_plus_fusion" else "events")
     frame_rate = args.frame_rate if args.frame_rate is not None else (0.0 if modality == "events" else 15.0)
-    settings = TrainSettings(
+    make = TrainSettings.paper_recipe if args.recipe == "paper" else TrainSettings
+    extra = {} if args.recipe == "paper" else dict(warmup_steps=args.warmup_steps, curriculum=args.curriculum,
+                                                      ema_decay=args.ema_decay)
+    settings = make(
         model=args.model, modality=modality, frame_rate_hz=frame_rate, max_disp=args.max_disp,
         cost_volume=args.cost_volume, conv=args.conv,
         temporal_cell=args.temporal_cell, num_bins=args.num_bins, representation=args.representation,
         window_us=args.window_us, batch_size=args.batch_size, lr=args.lr, epochs=args.epochs,
         lr_milestones=tuple(int(v) for v in args.lr_milestones.split(",") if v),
         crop_schedule=_crop_schedule(args.crop_schedule), precision=args.precision, seed=args.seed,
-        val_every=args.val_every, val_max_samples=args.val_samples, checkpoint_every_s=args.checkpoint_every)
+        val_every=args.val_every, val_max_samples=args.val_samples, checkpoint_every_s=args.checkpoint_every,
+        total_steps=args.steps, **extra)
     steps, minutes = parse_budget(args.budget)
     summary = train(settings, args.data, args.out, cache_dir=args.cache, budget_steps=steps, budget_minutes=minutes,
                     device=args.device, init_weights=args.init_weights)

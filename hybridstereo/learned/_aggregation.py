@@ -122,6 +122,19 @@ class Heads(nn.Module):
         return (self.fused_inference and scores.device.type == "cpu" and not torch.is_grad_enabled()
                 and not torch.jit.is_tracing() and self.max_disp == 4 * scores.shape[1])
 
+    def coarse_stage(self, index: int, cost: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        """Disparity ``[B, H, W]`` of stage ``index`` regressed at 1/4 resolution, upsampled bilinearly.
+
+        Soft-argmin over the ``D'`` planes of the classifier's scores, mapped to full-resolution pixels
+        as :meth:`stage`'s trilinear upsampling maps them (plane j ↔ ``s·j + (s − 1)/2`` px, s = max_disp / D'), then resized:
+        a training-time stand-in for the intermediate stages (the loss without three full volumes).
+        """
+        scores = self.classifiers[index](cost)
+        with torch.autocast(cost.device.type, enabled=False):
+            scale = self.max_disp / scores.shape[1]
+            coarse = soft_argmin(scores.float())[0] * scale + (scale - 1) / 2
+            return F.interpolate(coarse[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
+
     def stage(self, index: int, cost: torch.Tensor, size: tuple[int, int],
               prior: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Disparity and peak probability ``[B, H, W]`` of stage ``index`` from its cost ``[B, D', h, w]``.

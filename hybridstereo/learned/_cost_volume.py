@@ -56,10 +56,13 @@ def _functional() -> bool:
 
 def _batch_norm(x: torch.Tensor, bn: nn.modules.batchnorm._BatchNorm) -> torch.Tensor:
     """Apply ``bn`` (a BatchNorm3d over channels) to a 4-D tensor whose channel axis is the same."""
+    momentum = 0.0 if bn.momentum is None else bn.momentum
     if bn.training and bn.track_running_stats:
         bn.num_batches_tracked.add_(1)
+        if bn.momentum is None:  # cumulative average, as nn.BatchNorm does
+            momentum = 1.0 / float(bn.num_batches_tracked)
     use_batch_stats = bn.training or not bn.track_running_stats
-    return F.batch_norm(x, bn.running_mean, bn.running_var, bn.weight, bn.bias, use_batch_stats, bn.momentum, bn.eps)
+    return F.batch_norm(x, bn.running_mean, bn.running_var, bn.weight, bn.bias, use_batch_stats, momentum, bn.eps)
 
 
 def _zero_left_columns(x: torch.Tensor, starts) -> None:

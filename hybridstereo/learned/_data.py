@@ -50,7 +50,8 @@ def keep_torch_threads():
 _PAPER_PALETTE_RGB = np.array([[1.0, 1.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=np.float32)
 
 
-def _paper_palette():
+def paper_palette() -> torch.Tensor:
+    """``[3 codes, 3 channels]`` float32: the normalised colours of the paper image's codes 0 white, 1 ON, 2 OFF."""
     from ..representations import IMAGENET_MEAN, IMAGENET_STD
 
     mean, std = np.asarray(IMAGENET_MEAN, np.float32), np.asarray(IMAGENET_STD, np.float32)
@@ -167,7 +168,7 @@ class CachedSplit:
     def __init__(self, folder):
         folder = Path(folder)
         with keep_torch_threads():
-            self._palette = _paper_palette()
+            self._palette = paper_palette()
         index = json.loads((folder / "index.json").read_text())
         self.settings = index["settings"]
         self.samples = index["samples"]
@@ -198,6 +199,16 @@ class CachedSplit:
         if self.paper:
             return self._palette[t.long()].permute(0, 3, 1, 2).contiguous()  # [T, H, W] -> [T, 3, H, W]
         return t.float()
+
+    def codes(self, i: int, *, crop=None, offset=(0, 0)):
+        """Paper-image caches: ``left``, ``right`` codes ``[T, h, w]`` uint8 and ``disparity`` ``[h, w]`` float32."""
+        if not self.paper:
+            raise ModelSettingsError(f"codes: the cache holds {self.settings['representation']!r}, not paper images")
+        y0, x0 = offset
+        h, w = crop if crop is not None else self.size
+        window = (..., slice(y0, y0 + h), slice(x0, x0 + w))
+        return (np.array(self.left[i][window]), np.array(self.right[i][window]),
+                np.array(self.disparity[i][window], dtype=np.float32))
 
     def sample(self, i: int, *, crop=None, offset=(0, 0)):
         y0, x0 = offset

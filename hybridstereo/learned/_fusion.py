@@ -171,7 +171,7 @@ class ActiveEventNetPlusFusion(ActiveEventNetPlus):
         events = events.index_copy(0, idx, fused) if idx.numel() < b else fused
         x2 = self.hourglasses[1](events)
         x3 = self.hourglasses[2](x2)
-        costs = [reference, events, x2, x3] if stages == "all" else [x3]
+        costs = [reference, events, x2, x3] if stages != "last" else [x3]
         return self._regress(costs, size, stages, self.reference_prior(hints, hint_confidence, guidance, left.shape[1]))
 
     def _frames_only(self, frames_left, frames_right, stages):
@@ -186,7 +186,7 @@ class ActiveEventNetPlusFusion(ActiveEventNetPlus):
         costs = [cost0]
         for hourglass in self.hourglasses:
             costs.append(hourglass(costs[-1]))
-        return self._regress(costs if stages == "all" else costs[-1:], size, stages)
+        return self._regress(costs if stages != "last" else costs[-1:], size, stages)
 
 
 def frames_to_tensor(frames, *, channels: int = 1) -> torch.Tensor:

@@ -4,7 +4,9 @@ Both take the input representation as the network sees it (e.g. the ImageNet-nor
 of :func:`hybridstereo.representations.paper_image`): normalisation is the caller's explicit step,
 never done inside ``forward``. ``forward`` returns the last stage's disparity ``[B, H, W]`` (float,
 pixels at full resolution) whatever the train/eval mode; ``stages="all"`` returns the four stage
-disparities the training loss needs.
+disparities the training loss needs, ``stages="train"`` the same with the three intermediate stages
+regressed at 1/4 resolution and upsampled (:meth:`Heads.coarse_stage`: the loss at a quarter of the
+head cost).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from ._guidance import check_guidance, check_hints, modulate_cost, output_prior,
 from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
 from ._temporal import TemporalFusion
 
-STAGES = ("last", "all")
+STAGES = ("last", "all", "train")
 
 
 def _settings(cls, settings, kwargs):
@@ -116,8 +118,12 @@ class _Backbone(nn.Module):
                             min_confidence=settings.min_confidence)
 
     def _regress(self, stage_costs, size, stages, prior=None):
+        last = Heads.num_stages - 1
         if stages == "last":
-            return self.heads.stage(Heads.num_stages - 1, stage_costs[-1], size, prior)[0]
+            return self.heads.stage(last, stage_costs[-1], size, prior)[0]
+        if stages == "train":
+            return [*(self.heads.coarse_stage(i, cost, size) for i, cost in enumerate(stage_costs[:last])),
+                    self.heads.stage(last, stage_costs[last], size, prior)[0]]
         return [self.heads.stage(i, cost, size, prior)[0] for i, cost in enumerate(stage_costs)]
 
 
@@ -153,8 +159,9 @@ class ActiveEventNet(_Backbone):
         ----------
         left, right : Tensor, shape (B, C, H, W)
             Input representations; H and W multiples of 16, W/4 >= max_disp/4.
-        stages : {"last", "all"}
-            ``"last"``: the final stage only; ``"all"``: the four stages (for the loss).
+        stages : {"last", "all", "train"}
+            ``"last"``: the final stage only; ``"all"``: the four stages (for the loss); ``"train"``:
+            the four, the first three at 1/4 resolution upsampled (cheaper loss).
         hints : Tensor, shape (B, H, W), optional
             Disparity hints in full-resolution pixels (NaN = none), e.g. from the classical track;
             they weigh the output probabilities and/or the cost volume (``guidance.where``; see
@@ -172,7 +179,7 @@ class ActiveEventNet(_Backbone):
         _check_pair(left, right, self.settings, temporal=False)
         _check_stages(stages)
         guide = self._guide(hints, hint_confidence, guidance, (left.shape[0], *left.shape[-2:]), "[B, H, W]")
-        costs = self.stage_costs(left, right, guide) if stages == "all" else self._last_costs(left, right, guide)
+        costs = self.stage_costs(left, right, guide) if stages != "last" else self._last_costs(left, right, guide)
         return self._regress(costs, left.shape[-2:], stages, self._prior(hints, hint_confidence, guidance))
 
     def _last_costs(self, left, right, guide=None):
@@ -225,13 +232,13 @@ class ActiveEventNetPlus(_Backbone):
                stages: str = "last", prior: torch.Tensor | None = None):
         """Fuse the per-bin hourglass-1 outputs ``[B, T, D', h, w]`` and regress (see :meth:`forward`).
 
-        ``reference_cost0`` (the reference bin's ``cost0``) is needed only for ``stages="all"``;
+        ``reference_cost0`` (the reference bin's ``cost0``) is needed only for ``stages="all"``/``"train"``;
         ``prior``: the output-stage guidance log-prior ``[B, max_disp, H, W]`` (see ``_guidance``) or None.
         """
         fused = self.temporal(sequence)
         x2 = self.hourglasses[1](fused)
         x3 = self.hourglasses[2](x2)
-        costs = [reference_cost0, fused, x2, x3] if stages == "all" else [x3]
+        costs = [reference_cost0, fused, x2, x3] if stages != "last" else [x3]
         return self._regress(costs, size, stages, prior)
 
     def reference_index(self, t: int) -> int:
@@ -254,7 +261,7 @@ class ActiveEventNetPlus(_Backbone):
         ----------
         left, right : Tensor, shape (B, T, C, H, W)
             T time bins, oldest first.
-        stages : {"last", "all"}
+        stages : {"last", "all", "train"}
         hints : Tensor, shape (B, H, W) or (B, T, H, W), optional
             Disparity hints in full-resolution pixels (NaN = none): one map per sample or one per bin.
             At the cost stage they modulate the cost volume of the bins ``guidance.bins`` names (per-bin

@@ -1,13 +1,20 @@
-"""Training of ActiveEventNet / ActiveEventNet+ / its events + frames fusion (the paper's recipe, engineered
-for a small CPU budget).
+"""Training loop of ActiveEventNet / ActiveEventNet+ / its events + frames fusion, sized for a CPU budget.
+
+Default recipe (``schedule="cosine"``): AdamW, linear warm-up then cosine decay over the run's steps,
+gradient-norm clipping, an exponential moving average of the weights, the three intermediate stages
+supervised at 1/4 resolution (``stages="train"``), augmented paper-image samples and, mixed in at
+``curriculum``, random-dot scenes rendered straight to event images (:mod:`._curriculum`; ``1.0`` trains
+on them alone, without a dataset). Before each validation the averaged weights' BatchNorm statistics
+are re-estimated on fixed training batches; ``best.safetensors`` holds those weights.
+``TrainSettings.paper_recipe()`` is the paper's recipe (Adam, lr halved at epochs 10–16, all stages at
+full resolution, nothing else), kept as the baseline.
 
 Loss: ``Σ_n w_n · SmoothL1(pred_n, gt)`` over pixels with finite ``0 < gt < max_disp``, stage weights
-0.5/0.5/0.7/1.0. Adam(0.9, 0.999), lr 1e-3 halved at epochs 10, 12, 14, 16. Random crops whose size
-follows a curriculum (small crops early). Every random choice (epoch order, crop offsets) is a pure
-function of ``(seed, step)``, so a run stopped and resumed from its checkpoint (model, optimiser,
-torch RNG state, step) continues exactly as the uninterrupted run. Multi-process data parallelism
-through ``torchrun`` (DistributedDataParallel; gloo on CPU, nccl on GPU): each rank takes its share
-of the global batch, rank 0 writes checkpoints, the CSV log and ``best.safetensors``.
+0.5/0.5/0.7/1.0 (:mod:`._loss`). Batches come from :class:`~._samples.StepBatches`, a pure function of
+``(seed, step)``, so a run stopped and resumed from its checkpoint (model, optimiser, weight average,
+torch RNG state, step, CPU time) continues exactly as the uninterrupted run. Multi-process data
+parallelism through ``torchrun`` (DistributedDataParallel; gloo on CPU, nccl on GPU): each rank takes
+its share of the global batch, rank 0 writes checkpoints, the CSV log and ``best.safetensors``.
 
 Events + frames (``model="activeeventnet_plus_fusion"``): ``modality`` picks events, frames or both
 and ``frame_rate_hz`` the APS rate the frames are subsampled to; each sample takes the newest kept
@@ -29,14 +36,17 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from .._cpu import PRECISIONS, UnsupportedPrecisionError, cpu_info, resolve_precision
+from ._curriculum import CurriculumSettings
 from ._data import CachedSplit, precompute_split
 from ._errors import ModelSettingsError
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion
+from ._loss import paper_loss
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._predict import pad_for_network
+from ._samples import StepBatches, curriculum_validation_set
+from ._schedule import SCHEDULES, WeightAverage, learning_rate, recalibrate_batchnorm
 from ._weights import load_weights, save_weights
 
 TRAINABLE = ("activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion")
@@ -65,8 +75,29 @@ class TrainSettings:
         Bin length; None = the median label spacing of the first training sequence.
     batch_size : int
         Global batch (split across ``torchrun`` ranks).
-    lr, epochs, lr_milestones, lr_gamma
-        Adam learning rate and its step schedule (epochs).
+    lr : float
+        Peak learning rate.
+    schedule : {"cosine", "paper"}
+        ``"cosine"``: ``warmup_steps`` of linear warm-up, then cosine decay to 2 % of ``lr`` at
+        ``total_steps``; ``"paper"``: ``lr`` halved (``lr_gamma``) at the epochs ``lr_milestones``.
+    epochs, total_steps : int
+        Run length: ``total_steps`` optimiser steps, or (None) ``epochs`` passes over the split.
+    warmup_steps : int
+    optimizer : {"adamw", "adam"}
+        AdamW with decoupled ``weight_decay``, or the paper's Adam (0.9, 0.999).
+    weight_decay, grad_clip : float
+        AdamW weight decay; maximum global gradient norm (0: no clipping).
+    ema_decay : float
+        Per-step decay of the weight average that is validated and exported (0: the raw weights).
+    coarse_stages : bool
+        Supervise the three intermediate stages at 1/4 resolution (``stages="train"``).
+    curriculum : float
+        Fraction of each batch drawn from random-dot scenes (:mod:`._curriculum`); 1 needs no dataset.
+    augment : bool
+        Augment paper-image samples without frames (:func:`~._samples.augment_codes`); other caches
+        are used as stored.
+    bn_batches : int
+        Training batches the validated weights' BatchNorm statistics are re-estimated on (0: none).
     crop_schedule : tuple of (from_step, height, width)
         Random-crop size from each step on (multiples of 16; clipped to the frame).
     stage_weights : tuple of 4 floats
@@ -95,9 +126,20 @@ class TrainSettings:
     window_us: int | None = None
     batch_size: int = 4
     lr: float = 1e-3
+    schedule: str = "cosine"
     epochs: int = 50
+    total_steps: int | None = None
+    warmup_steps: int = 100
     lr_milestones: tuple = (10, 12, 14, 16)
     lr_gamma: float = 0.5
+    optimizer: str = "adamw"
+    weight_decay: float = 1e-4
+    grad_clip: float = 5.0
+    ema_decay: float = 0.999
+    coarse_stages: bool = True
+    curriculum: float = 0.0
+    augment: bool = True
+    bn_batches: int = 8
     crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
     stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
     precision: str = "auto"
@@ -136,7 +178,32 @@ class TrainSettings:
                                          f"multiples of 16, got {entry!r}")
         if not self.lr > 0:
             raise ModelSettingsError(f"lr must be positive, got {self.lr!r}")
+        if self.schedule not in SCHEDULES:
+            raise ModelSettingsError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if self.optimizer not in ("adamw", "adam"):
+            raise ModelSettingsError(f"optimizer must be 'adamw' or 'adam', got {self.optimizer!r}")
+        if self.total_steps is not None and (not isinstance(self.total_steps, int) or self.total_steps < 1):
+            raise ModelSettingsError(f"total_steps must be a positive integer or None, got {self.total_steps!r}")
+        for name in ("warmup_steps", "bn_batches"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
+                raise ModelSettingsError(f"{name} must be an integer ≥ 0, got {getattr(self, name)!r}")
+        for name in ("weight_decay", "grad_clip"):
+            if not (isinstance(getattr(self, name), (int, float)) and getattr(self, name) >= 0):
+                raise ModelSettingsError(f"{name} must be a number ≥ 0, got {getattr(self, name)!r}")
+        if not (isinstance(self.ema_decay, (int, float)) and 0 <= self.ema_decay < 1):
+            raise ModelSettingsError(f"ema_decay must be in [0, 1), got {self.ema_decay!r}")
+        if not (isinstance(self.curriculum, (int, float)) and 0 <= self.curriculum <= 1):
+            raise ModelSettingsError(f"curriculum must be a fraction in [0, 1], got {self.curriculum!r}")
+        if self.uses_frames and self.curriculum > 0:
+            raise ModelSettingsError("curriculum: scenes have no APS frames; a modality with frames needs curriculum=0")
         self.build_model()  # validates the network settings
+
+    @classmethod
+    def paper_recipe(cls, **kwargs) -> "TrainSettings":
+        """The paper's recipe (the baseline the default is measured against), with ``kwargs`` on top."""
+        paper = dict(schedule="paper", optimizer="adam", weight_decay=0.0, grad_clip=0.0, ema_decay=0.0,
+                     coarse_stages=False, curriculum=0.0, augment=False, bn_batches=0, warmup_steps=0)
+        return cls(**{**paper, **kwargs})
 
     @property
     def bins(self) -> int:
@@ -187,17 +254,6 @@ def parse_budget(text: str | None) -> tuple[int | None, float | None]:
         raise ModelSettingsError(f"budget must look like '500', '500steps', '30m' or '2h', got {text!r}") from None
 
 
-def paper_loss(predictions, gt, *, max_disp: int, weights=(0.5, 0.5, 0.7, 1.0)):
-    """``Σ w_n SmoothL1(pred_n, gt)`` over finite ``0 < gt < max_disp``; ``[B, H, W]`` each. Returns (loss, per-stage)."""
-    mask = torch.isfinite(gt) & (gt > 0) & (gt < max_disp)
-    target = torch.nan_to_num(gt)[mask]
-    if target.numel() == 0:  # keep every parameter in the graph (DDP) with a zero loss
-        zero = sum(p.sum() for p in predictions) * 0.0
-        return zero, [0.0] * len(predictions)
-    stage = [F.smooth_l1_loss(p.float()[mask], target) for p in predictions]
-    return sum(w * s for w, s in zip(weights, stage)), [float(s.detach()) for s in stage]
-
-
 def _crop_at(settings: TrainSettings, step: int, frame: tuple[int, int], min_width: int) -> tuple[int, int]:
     h, w = next((h, w) for start, h, w in reversed(settings.crop_schedule) if step >= start)
     h = min(h, 16 * (frame[0] // 16))
@@ -220,64 +276,57 @@ def _usable(split: CachedSplit, settings: TrainSettings) -> np.ndarray:
     return np.arange(len(split))
 
 
-def _frame_inputs(parts):
-    """``(frames_left, frames_right, frame_age_us)`` of a list of samples, as the model's keyword arguments."""
-    if len(parts[0]) == 3:
-        return {}
-    fl, fr, age = (torch.stack(x) for x in list(zip(*parts))[3:])
-    return {"frames_left": fl, "frames_right": fr, "frame_age_us": age}
+def _crop_schedule_at(settings: TrainSettings, size, min_width: int):
+    """``step -> (h, w)``: the crop curriculum clipped to ``size`` (None: curriculum scenes, no frame limit)."""
+    if size is None:
+        size = (1 << 16, 1 << 16)
+    return lambda step: _crop_at(settings, step, size, min_width)
 
 
-def _batch(split: CachedSplit, settings: TrainSettings, step: int, rank: int, world: int, min_width: int,
-           usable: np.ndarray | None = None):
-    usable = np.arange(len(split)) if usable is None else usable
-    n = len(usable)
-    per_epoch = max(1, n // settings.batch_size)
-    epoch, j = divmod(step, per_epoch)
-    order = usable[np.random.default_rng([settings.seed, epoch]).permutation(n)]
-    ids = np.resize(order, per_epoch * settings.batch_size)[j * settings.batch_size:(j + 1) * settings.batch_size]
-    crop = _crop_at(settings, step, split.size, min_width)
-    offsets_rng = np.random.default_rng([settings.seed, epoch, j, 1])
-    offsets = [(int(offsets_rng.integers(0, split.size[0] - crop[0] + 1)),
-                int(offsets_rng.integers(0, split.size[1] - crop[1] + 1))) for _ in ids]
-    mine = list(zip(ids, offsets))[rank::world]
-    parts = [split.sample(int(i), crop=crop, offset=o) for i, o in mine]
-    left, right, gt = (torch.stack(x) for x in list(zip(*parts))[:3])
-    if settings.model == "activeeventnet":
-        left, right = left[:, 0], right[:, 0]
-    return left, right, gt, epoch, crop, _frame_inputs(parts) if settings.uses_frames else {}
-
-
-def _lr(settings: TrainSettings, epoch: int) -> float:
-    return settings.lr * settings.lr_gamma ** sum(epoch >= m for m in settings.lr_milestones)
-
-
-@torch.no_grad()
-def evaluate_split(model, split: CachedSplit, settings: TrainSettings, device) -> float:
-    """Mean per-frame EPE over finite ``0 < gt < max_disp`` on (a spaced subset of) ``split``."""
-    was_training = model.training
-    model.eval()
+def validation_samples(split: CachedSplit | None, settings: TrainSettings, *, crop=None):
+    """The fixed validation set: ``val_max_samples`` evenly spaced whole frames of ``split``, or (no
+    split) as many curriculum scenes of ``crop``; a list of ``(left, right, gt, frames)``."""
+    if split is None:
+        scenes = curriculum_validation_set(settings.val_max_samples, crop, num_bins=settings.bins, seed=settings.seed,
+                                           settings=CurriculumSettings(max_disp=settings.max_disp))
+        return [(left, right, gt, {}) for left, right, gt in scenes]
     usable = _usable(split, settings)
     ids = usable[np.unique(np.linspace(0, len(usable) - 1, min(len(usable), settings.val_max_samples)).round()
                            .astype(int))]
-    errors = []
+    out = []
     for i in ids:
         parts = split.sample(int(i))
-        left, right, gt = parts[:3]
+        frames = {}
+        if len(parts) == 6:
+            frames = {"frames_left": parts[3][None], "frames_right": parts[4][None], "frame_age_us": parts[5][None]}
+        out.append((*parts[:3], frames))
+    return out
+
+
+@torch.no_grad()
+def evaluate_samples(model, samples, settings: TrainSettings, device) -> float:
+    """Mean per-sample EPE over finite ``0 < gt < max_disp`` (the last stage, eval mode)."""
+    was_training = model.training
+    model.eval()
+    errors = []
+    for left, right, gt, frames in samples:
         if settings.model == "activeeventnet":
             left, right = left[0], right[0]
         lp, top = pad_for_network(left[None].to(device), model.settings.num_disp)
         rp, _ = pad_for_network(right[None].to(device), model.settings.num_disp)
-        frames = {}
-        if settings.uses_frames:
-            frames = {k: (pad_for_network(v.to(device), model.settings.num_disp)[0] if v.ndim > 1 else v.to(device))
-                      for k, v in _frame_inputs([parts]).items()}
-        pred = model(lp, rp, **frames)[0, top:, :gt.shape[1]].float().cpu()
+        extra = {k: (pad_for_network(v.to(device), model.settings.num_disp)[0] if v.ndim > 1 else v.to(device))
+                 for k, v in frames.items()}
+        pred = model(lp, rp, **extra)[0, top:, :gt.shape[1]].float().cpu()
         mask = torch.isfinite(gt) & (gt > 0) & (gt < settings.max_disp)
         if mask.any():
             errors.append(float((pred[mask] - gt[mask]).abs().mean()))
     model.train(was_training)
     return float(np.mean(errors)) if errors else math.nan
+
+
+def evaluate_split(model, split: CachedSplit, settings: TrainSettings, device) -> float:
+    """Mean per-frame EPE over finite ``0 < gt < max_disp`` on (a spaced subset of) ``split``."""
+    return evaluate_samples(model, validation_samples(split, settings), settings, device)
 
 
 def _default_window(dataset_root) -> int:
@@ -290,12 +339,11 @@ def _default_window(dataset_root) -> int:
     return int(np.median(np.diff(times)))
 
 
-def _save_checkpoint(path: Path, model, optimizer, step, best, settings, precision: str):
-    tmp = path.with_suffix(".tmp")
-    torch.save({"step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                "best_val_epe": best, "settings": settings.to_json(), "torch_rng": torch.get_rng_state(),
-                "precision": precision, "cpu": cpu_info().describe()}, tmp)
-    tmp.replace(path)
+def _save_checkpoint(path: Path, state: dict, settings: TrainSettings, precision: str):
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save({**state, "settings": settings.to_json(), "torch_rng": torch.get_rng_state(), "precision": precision,
+                "cpu": cpu_info().describe()}, tmp)
+    os.replace(tmp, path)
 
 
 def _same_run(saved: TrainSettings, asked: TrainSettings) -> bool:
@@ -303,6 +351,48 @@ def _same_run(saved: TrainSettings, asked: TrainSettings) -> bool:
     if "auto" in (saved.precision, asked.precision):
         saved, asked = replace(saved, precision="auto"), replace(asked, precision="auto")
     return saved == asked
+
+
+def _optimizer(model, settings: TrainSettings):
+    if settings.optimizer == "adam":
+        return torch.optim.Adam(model.parameters(), lr=settings.lr, betas=(0.9, 0.999))
+    decay = [p for n, p in model.named_parameters() if p.ndim > 1]  # no decay on BatchNorm and biases
+    rest = [p for n, p in model.named_parameters() if p.ndim <= 1]
+    return torch.optim.AdamW([{"params": decay, "weight_decay": settings.weight_decay},
+                              {"params": rest, "weight_decay": 0.0}], lr=settings.lr, betas=(0.9, 0.999))
+
+
+def _caches(settings: TrainSettings, dataset_root, cache_dir, rank: int, distributed: bool):
+    """``(train split, val split, cache folder)``; all None for a curriculum-only run without a dataset."""
+    if dataset_root is None:
+        if settings.curriculum < 1:
+            raise ModelSettingsError("dataset_root: required unless curriculum = 1 (random-dot scenes only)")
+        return None, None, None
+    window_us = settings.window_us or _default_window(dataset_root)
+    frame_key = f"-F{settings.frame_rate_hz:g}" if settings.uses_frames else ""
+    cache = Path(cache_dir) if cache_dir else (Path(dataset_root) / ".cache" /
+                                               f"{settings.representation}-w{window_us}-T{settings.bins}{frame_key}")
+    if rank == 0:
+        for split in ("train", "val"):
+            precompute_split(dataset_root, split, cache, window_us=window_us, num_bins=settings.bins,
+                             representation=settings.representation, frame_rate_hz=settings.frame_rate_hz)
+    if distributed:
+        torch.distributed.barrier()
+    return CachedSplit(cache / "train"), CachedSplit(cache / "val"), cache
+
+
+def _trim_log(path: Path, step: int) -> None:
+    """Drop rows logged after the checkpoint a run resumes from."""
+    if not path.is_file():
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerows([rows[0], *(r for r in rows[1:] if int(r[0]) <= step)] if rows else [])
+
+
+METRIC_COLUMNS = ("step", "epoch", "lr", "loss", "loss0", "loss1", "loss2", "loss3", "crop_h", "crop_w", "step_s",
+                  "grad_norm", "cpu_s", "val_epe")
 
 
 def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, budget_steps: int | None = None,
@@ -313,13 +403,14 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     Parameters
     ----------
     settings : TrainSettings
-    dataset_root : path
+    dataset_root : path or None
         Dataset with ``train/`` and ``val/`` splits (``hybridstereo simulate-dataset``); the test
-        split is never read.
+        split is never read. None: curriculum scenes only (``settings.curriculum == 1``), validated on
+        ``val_max_samples`` fixed scenes of the first crop size.
     out_dir : path
         Run folder: ``checkpoint.pt`` (resumed automatically when present; loaded with
-        ``weights_only=True``), ``metrics.csv``, ``best.safetensors`` (lowest validation EPE),
-        ``settings.json``.
+        ``weights_only=True``), ``metrics.csv`` (:data:`METRIC_COLUMNS`; ``cpu_s`` = process CPU
+        seconds of the run so far), ``best.safetensors`` (lowest validation EPE), ``settings.json``.
     cache_dir : path, optional
         Precomputed representations (default ``dataset_root/.cache/<representation>-w<window>-T<bins>``,
         with ``-F<frame rate>`` when the modality uses frames).
@@ -346,20 +437,11 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
         torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    window_us = settings.window_us or _default_window(dataset_root)
-    frame_key = f"-F{settings.frame_rate_hz:g}" if settings.uses_frames else ""
-    cache = Path(cache_dir) if cache_dir else (Path(dataset_root) / ".cache" /
-                                               f"{settings.representation}-w{window_us}-T{settings.bins}{frame_key}")
-    if rank == 0:
-        for split in ("train", "val"):
-            precompute_split(dataset_root, split, cache, window_us=window_us, num_bins=settings.bins,
-                             representation=settings.representation, frame_rate_hz=settings.frame_rate_hz)
-    if distributed:
-        torch.distributed.barrier()
-    train_split, val_split = CachedSplit(cache / "train"), CachedSplit(cache / "val")
-    model = settings.build_model(train_split.channels).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr, betas=(0.9, 0.999))
-    step, best = 0, math.inf
+    train_split, val_split, cache = _caches(settings, dataset_root, cache_dir, rank, distributed)
+    model = settings.build_model(train_split.channels if train_split is not None else 3).to(device)
+    optimizer = _optimizer(model, settings)
+    average = WeightAverage(model, settings.ema_decay) if settings.ema_decay > 0 else None
+    step, best, cpu_s = 0, math.inf, 0.0
     ckpt_path = out / CHECKPOINT
     ckpt = torch.load(ckpt_path, map_location=device, weights_only=True) if ckpt_path.is_file() else None
     if ckpt is not None and not _same_run(TrainSettings.from_json(ckpt["settings"]), settings):
@@ -376,10 +458,14 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     if ckpt is not None:
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
+        if average is not None:
+            average.load_state_dict(ckpt["average"])
         torch.set_rng_state(ckpt["torch_rng"])
-        step, best = int(ckpt["step"]), float(ckpt["best_val_epe"])
+        step, best, cpu_s = int(ckpt["step"]), float(ckpt["best_val_epe"]), float(ckpt.get("cpu_s", 0.0))
     elif init_weights is not None:
         load_weights(init_weights, model)
+        if average is not None:
+            average = WeightAverage(model, settings.ema_decay)
         if rank == 0:
             (out / "init_weights.txt").write_text(f"{Path(init_weights).resolve()}\n")
     if rank == 0:
@@ -387,71 +473,103 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     # the fusion leaves a branch unused (events-only or frames-only modality; a batch with no fresh frame)
     net = (torch.nn.parallel.DistributedDataParallel(
         model, find_unused_parameters=settings.model == "activeeventnet_plus_fusion") if distributed else model)
-    usable = _usable(train_split, settings)
-    per_epoch = max(1, len(usable) // settings.batch_size)
-    total = settings.epochs * per_epoch
+    min_width = 16 * math.ceil(model.settings.max_disp / 16)
+    crop_at = _crop_schedule_at(settings, train_split.size if train_split is not None else None, min_width)
+    batches = StepBatches(train_split, batch_size=settings.batch_size, num_bins=settings.bins, seed=settings.seed,
+                          crop_at=crop_at, curriculum=settings.curriculum, augment=settings.augment,
+                          curriculum_settings=CurriculumSettings(max_disp=settings.max_disp), total_steps=0,
+                          usable=_usable(train_split, settings) if train_split is not None else None)
+    n_real = batches.per_batch[0]
+    per_epoch = max(1, len(batches.usable) // n_real) if n_real else 1
+    total = settings.total_steps or settings.epochs * per_epoch
+    batches.total_steps = total
     stop_at = total if budget_steps is None else min(total, step + budget_steps)
     t_start = last_ckpt = time.monotonic()
-    min_width = 16 * math.ceil(model.settings.max_disp / 16)
-    if rank == 0 and (out / METRICS).is_file():  # drop rows logged after the checkpoint we resume from
-        with open(out / METRICS, newline="") as f:
-            rows = [r for r in csv.reader(f)]
-        with open(out / METRICS, "w", newline="") as f:
-            csv.writer(f).writerows([rows[0], *(r for r in rows[1:] if int(r[0]) <= step)] if rows else [])
+    cpu_start = time.process_time() - cpu_s
+    validation = validation_samples(val_split, settings, crop=crop_at(0)) if rank == 0 else None
+
+    def forward_loss(m, batch):
+        left, right, gt, _, _, frames = batch
+        if settings.model == "activeeventnet":
+            left, right = left[:, 0], right[:, 0]
+        share = slice(rank, None, world)
+        with autocast:
+            preds = m(left[share].to(device), right[share].to(device),
+                      stages="train" if settings.coarse_stages else "all",
+                      **{k: v[share].to(device) for k, v in frames.items()})
+        return paper_loss(preds, gt[share].to(device), max_disp=settings.max_disp, weights=settings.stage_weights)
+
+    def validate():
+        validated = model if average is None else average.model
+        if settings.bn_batches:  # fixed batches past the run's end: the same for every validation
+            recalibrate_batchnorm(validated, (batches[total + j] for j in range(settings.bn_batches)), forward_loss)
+        return evaluate_samples(validated, validation, settings, device), validated
+
+    if rank == 0:
+        _trim_log(out / METRICS, step)
     metrics = open(out / METRICS, "a", newline="") if rank == 0 else None
     writer = csv.writer(metrics) if metrics else None
     if writer and metrics.tell() == 0:
-        writer.writerow(["step", "epoch", "lr", "loss", "loss0", "loss1", "loss2", "loss3", "crop_h", "crop_w",
-                         "step_s", "val_epe"])
+        writer.writerow(METRIC_COLUMNS)
     disable = (rank != 0) or (None if progress is None else not progress)  # None: only on a terminal
     bar = tqdm(total=total, initial=step, disable=disable, desc=settings.model, file=sys.stderr)
     autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
     last_loss = math.nan
+
+    def state():
+        return {"step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "average": average.state_dict() if average is not None else {}, "best_val_epe": best,
+                "cpu_s": time.process_time() - cpu_start}
+
     try:
         model.train()
         while step < stop_at:
             if budget_minutes is not None and (time.monotonic() - t_start) / 60 >= budget_minutes:
                 break
             t0 = time.monotonic()
-            left, right, gt, epoch, crop, frames = _batch(train_split, settings, step, rank, world, min_width, usable)
-            lr = _lr(settings, epoch)
+            batch = batches[step]
+            epoch, crop = batch[3], batch[4]
+            lr = learning_rate(step, schedule=settings.schedule, lr=settings.lr, total_steps=total,
+                               warmup_steps=settings.warmup_steps, epoch=epoch, lr_milestones=settings.lr_milestones,
+                               lr_gamma=settings.lr_gamma)
             for group in optimizer.param_groups:
                 group["lr"] = lr
-            with autocast:
-                preds = net(left.to(device), right.to(device), stages="all",
-                            **{k: v.to(device) for k, v in frames.items()})
-            loss, stages = paper_loss(preds, gt.to(device), max_disp=settings.max_disp,
-                                      weights=settings.stage_weights)
+            loss, stages = forward_loss(net, batch)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(),
+                                                       settings.grad_clip if settings.grad_clip > 0 else math.inf)
             optimizer.step()
+            if average is not None:
+                average.update(model)
             step += 1
             last_loss = float(loss.detach())
             val = ""
             if step % settings.val_every == 0 or step == total:
                 if rank == 0:
-                    val_epe = evaluate_split(model, val_split, settings, device)
+                    val_epe, validated = validate()
                     val = f"{val_epe:.4f}"
                     if val_epe < best:
                         best = val_epe
-                        save_weights(model, out / BEST, metadata={"val_epe": val, "step": step,
-                                                                  "train_settings": settings.to_json(),
-                                                                  "precision": precision,
-                                                                  "cpu": cpu_info().describe()})
+                        save_weights(validated, out / BEST, metadata={
+                            "val_epe": val, "step": step, "train_settings": settings.to_json(),
+                            "precision": precision, "cpu": cpu_info().describe()})
+                    model.train()
             if writer:
                 writer.writerow([step, epoch, f"{lr:.3g}", f"{last_loss:.5f}", *(f"{s:.5f}" for s in stages),
-                                 *crop, f"{time.monotonic() - t0:.3f}", val])
+                                 *crop, f"{time.monotonic() - t0:.3f}", f"{float(grad_norm):.3f}",
+                                 f"{time.process_time() - cpu_start:.1f}", val])
                 metrics.flush()
             bar.update(1)
             bar.set_postfix(loss=f"{last_loss:.3f}", crop=f"{crop[0]}x{crop[1]}")
             if rank == 0 and time.monotonic() - last_ckpt >= settings.checkpoint_every_s:
-                _save_checkpoint(ckpt_path, model, optimizer, step, best, settings, precision)
+                _save_checkpoint(ckpt_path, state(), settings, precision)
                 last_ckpt = time.monotonic()
         if rank == 0:
-            _save_checkpoint(ckpt_path, model, optimizer, step, best, settings, precision)
+            _save_checkpoint(ckpt_path, state(), settings, precision)
     finally:
         bar.close()
         if metrics:
             metrics.close()
     return {"step": step, "total_steps": total, "last_loss": last_loss, "best_val_epe": best, "out_dir": str(out),
-            "cache_dir": str(cache), "precision": precision}
+            "cache_dir": str(cache) if cache is not None else None, "precision": precision}
