@@ -45,6 +45,10 @@ class CurriculumSettings:
         Range of the per-bin probability that a texture element does not fire.
     noise_rate : (float, float)
         Range of the per-pixel, per-bin probability of a noise event (each camera on its own).
+    camera_miss_rate : (float, float)
+        Range of each camera's own per-event miss probability (on top of ``miss_rate``).
+    hot_pixels : bool
+        Each camera gets up to one hot pixel per 2000 (always firing, fixed polarity).
     """
 
     max_disp: int = 96
@@ -53,6 +57,8 @@ class CurriculumSettings:
     max_objects: int = 6
     miss_rate: tuple = (0.0, 0.3)
     noise_rate: tuple = (0.0, 0.03)
+    camera_miss_rate: tuple = (0.0, 0.1)
+    hot_pixels: bool = True
 
     def __post_init__(self):
         if not (isinstance(self.max_disp, int) and 8 <= self.max_disp <= 1024):
@@ -170,10 +176,10 @@ def render_pair(rng: np.random.Generator, height: int, width: int, *, num_bins: 
     off_share = rng.uniform(0.4, 0.75)
     cameras = []
     for _ in range(2):
-        n_hot = int(rng.integers(0, max(1, height * width // 2000) + 1))
+        n_hot = int(rng.integers(0, max(1, height * width // 2000) + 1)) if settings.hot_pixels else 0
         hot = ((rng.integers(0, height, n_hot), rng.integers(0, width, n_hot)),
                rng.integers(1, 3, n_hot, dtype=np.uint8))
-        cameras.append((rng.uniform(*settings.noise_rate), rng.uniform(0.0, 0.1), hot))
+        cameras.append((rng.uniform(*settings.noise_rate), rng.uniform(*settings.camera_miss_rate), hot))
     left, right = (np.empty((num_bins, height, width), dtype=np.uint8) for _ in range(2))
     for b in range(num_bins):
         fire = rng.random(n_ids) >= miss

@@ -1,0 +1,149 @@
+"""The training recipe's parts: curriculum scenes, schedule, weight average, BatchNorm re-estimation,
+step batches and augmentation, coarse intermediate stages."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from hybridstereo.learned import ActiveEventNet, ModelSettingsError
+from hybridstereo.learned._curriculum import CurriculumSettings, render_pair
+from hybridstereo.learned._samples import StepBatches, augment_codes, right_view_disparity
+from hybridstereo.learned._schedule import WeightAverage, learning_rate, recalibrate_batchnorm
+
+CLEAN = CurriculumSettings(max_disp=48, miss_rate=(0.0, 0.0), noise_rate=(0.0, 0.0), camera_miss_rate=(0.0, 0.0),
+                           hot_pixels=False)
+
+
+def _agreement(left, right, disparity):
+    """Fraction of left event pixels, not occluded in the right view, whose right twin (the pixel on
+    either side of the sub-pixel match ``x − d``) has the same code."""
+    visible = right_view_disparity(disparity)
+    ys, xs = np.nonzero(left > 0)
+    match = xs - disparity[ys, xs]
+    lo, hi = np.floor(match).astype(int), np.ceil(match).astype(int)
+    inside = (lo >= 0) & (hi < left.shape[1])
+    ys, xs, lo, hi = ys[inside], xs[inside], lo[inside], hi[inside]
+    seen = np.abs(visible[ys, np.rint(match[inside]).astype(int)] - disparity[ys, xs]) < 0.5
+    code = left[ys, xs]
+    same = (right[ys, lo] == code) | (right[ys, hi] == code)
+    return float(np.mean(same[seen])), int(seen.sum())
+
+
+def test_curriculum_scenes_match_at_their_disparity():
+    for seed in range(4):
+        left, right, disparity = render_pair(np.random.default_rng(seed), 64, 128, num_bins=2, settings=CLEAN)
+        assert left.shape == right.shape == (2, 64, 128) and left.dtype == np.uint8
+        assert disparity.shape == (64, 128) and disparity.dtype == np.float32
+        assert CLEAN.min_disp <= disparity.min() and disparity.max() <= 0.85 * 48
+        assert set(np.unique(left)) <= {0, 1, 2} and 0.03 < np.mean(left > 0) < 0.6
+        agree, n = _agreement(left[0], right[0], disparity)
+        assert n > 200 and agree > 0.9, (seed, agree)  # thin dots can fall between the right pixels
+        # at a wrong shift the codes agree only by chance
+        wrong, _ = _agreement(left[0], right[0], disparity + 3)
+        assert wrong < 0.75 * agree, wrong
+
+
+def test_curriculum_is_reproducible_and_varied():
+    a = render_pair(np.random.default_rng([1, 2]), 32, 64)
+    b = render_pair(np.random.default_rng([1, 2]), 32, 64)
+    c = render_pair(np.random.default_rng([1, 3]), 32, 64)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not np.array_equal(a[2], c[2])
+    with pytest.raises(ModelSettingsError, match="max_disp"):
+        CurriculumSettings(max_disp=4)
+
+
+def test_learning_rate_warms_up_then_decays_by_cosine():
+    kw = dict(schedule="cosine", lr=1e-3, total_steps=1100, warmup_steps=100, final_lr_fraction=0.0)
+    assert learning_rate(0, **kw) == pytest.approx(1e-5)
+    assert learning_rate(99, **kw) == pytest.approx(1e-3)
+    assert learning_rate(600, **kw) == pytest.approx(0.5e-3)
+    assert learning_rate(1100, **kw) == pytest.approx(0.0, abs=1e-12)
+    paper = dict(schedule="paper", lr=1e-3, total_steps=0, lr_milestones=(10, 12), lr_gamma=0.5)
+    assert [learning_rate(0, epoch=e, **paper) for e in (0, 10, 12)] == [1e-3, 5e-4, 2.5e-4]
+
+
+def test_weight_average_known_answer():
+    model = nn.Linear(1, 1, bias=False)
+    nn.init.constant_(model.weight, 0.0)
+    average = WeightAverage(model, decay=0.5)
+    with torch.no_grad():
+        model.weight.fill_(1.0)
+    average.update(model)  # d = min(0.5, 2/11)
+    assert float(average.model.weight) == pytest.approx(1 - 2 / 11)
+    state = average.state_dict()
+    other = WeightAverage(model, decay=0.5)
+    other.load_state_dict(state)
+    assert other.updates == 1 and torch.equal(other.model.weight, average.model.weight)
+
+
+def test_recalibrated_batchnorm_holds_the_plain_average():
+    model = nn.Sequential(nn.Conv2d(1, 2, 1), nn.BatchNorm2d(2))
+    gen = torch.Generator().manual_seed(0)
+    batches = [torch.randn(3, 1, 4, 4, generator=gen) * (i + 1) + i for i in range(3)]
+    recalibrate_batchnorm(model, batches, lambda m, b: m(b))
+    with torch.no_grad():
+        feats = [model[0](b) for b in batches]
+    means = torch.stack([f.mean(dim=(0, 2, 3)) for f in feats])
+    variances = torch.stack([f.var(dim=(0, 2, 3), unbiased=True) for f in feats])
+    assert torch.allclose(model[1].running_mean, means.mean(0), atol=1e-5)
+    assert torch.allclose(model[1].running_var, variances.mean(0), atol=1e-4)
+    assert not model.training and model[1].momentum == 0.1
+
+
+def test_cost_volume_batchnorm_takes_the_cumulative_average_too():
+    net = ActiveEventNet(max_disp=48)
+    gen = torch.Generator().manual_seed(1)
+    batches = [tuple(torch.randn(2, 2, 3, 32, 64, generator=gen)) for _ in range(2)]
+    recalibrate_batchnorm(net, batches, lambda m, b: m(*b))
+    assert all(bn.num_batches_tracked == 2 for bn in net.modules() if isinstance(bn, nn.BatchNorm3d))
+
+
+def test_right_view_disparity_keeps_the_nearest_surface():
+    d = np.array([[2.0, 2.0, 4.0, 4.0, 1.0, np.nan]], dtype=np.float32)  # only x=4 lands inside (at 3)
+    assert np.array_equal(right_view_disparity(d), np.array([[np.nan, np.nan, np.nan, 1.0, np.nan, np.nan]]),
+                          equal_nan=True)
+    d = np.array([[0.0, 0.0, 2.0, 0.0]], dtype=np.float32)  # x=0 (d 0) and x=2 (d 2) both land at 0
+    assert np.array_equal(right_view_disparity(d), np.array([[2.0, 0.0, np.nan, 0.0]]), equal_nan=True)
+
+
+def test_mirrored_pairs_still_match():
+    left, right, disparity = render_pair(np.random.default_rng(5), 48, 96, num_bins=1, settings=CLEAN)
+    clean, _ = _agreement(left[0], right[0], disparity)
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        new_left, new_right, new_gt = augment_codes(left, right, disparity, rng)
+        assert new_left.shape == left.shape and new_gt.shape == disparity.shape
+        # the codes stay matched at the new ground truth (up to the augmentation's own misses and noise)
+        agree, n = _agreement(new_left[0], new_right[0], np.nan_to_num(new_gt, nan=1e3))
+        wrong, _ = _agreement(new_left[0], new_right[0], np.nan_to_num(new_gt, nan=1e3) + 3)
+        assert n > 100 and agree > 0.7 * clean and wrong < 0.75 * agree, (seed, agree, wrong)
+
+
+def test_step_batches_are_a_pure_function_of_seed_and_step():
+    kw = dict(batch_size=3, num_bins=2, seed=4, crop_at=lambda step: (32, 64), curriculum=1.0, augment=True,
+              curriculum_settings=CurriculumSettings(max_disp=48), total_steps=10)
+    a, b = StepBatches(None, **kw), StepBatches(None, **kw)
+    first, again, other = a[3], b[3], a[4]
+    assert first[0].shape == (3, 2, 3, 32, 64) and first[2].shape == (3, 32, 64)
+    assert all(torch.equal(x, y) for x, y in zip(first[:3], again[:3]))
+    assert not torch.equal(first[2], other[2])
+    assert len(a) == 10 and first[3:5] == (0, (32, 64))
+    with pytest.raises(ModelSettingsError, match="curriculum"):
+        StepBatches(None, **{**kw, "curriculum": 0.5})
+
+
+def test_coarse_stage_agrees_with_the_full_resolution_head_on_a_peaked_cost():
+    net = ActiveEventNet(max_disp=48).eval()
+    net.heads.classifiers[0] = nn.Identity()  # scores = cost
+    for plane in (2, 5, 9):
+        cost = torch.full((1, 12, 8, 16), -30.0)
+        cost[:, plane] = 0.0
+        with torch.no_grad():
+            full = net.heads.stage(0, cost, (32, 64))[0]
+            coarse = net.heads.coarse_stage(0, cost, (32, 64))
+        assert float((full - coarse).abs().max()) < 1e-3, plane
+        assert math.isclose(float(coarse.mean()), 4 * plane + 1.5, abs_tol=1e-3)
