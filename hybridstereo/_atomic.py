@@ -121,17 +121,20 @@ class PendingOutput:
     overwrite : bool
         Replace an existing target (atomically).
     error : exception class
-        Raised, naming the target, for an existing target and for storage failures (a full disk,
-        a read-only or missing folder); the temporary is removed in every failure.
+        Raised, naming the target, for an existing target.
+    storage : exception class, optional
+        Raised, naming the target, for storage failures (a full disk, a read-only or missing
+        folder); default ``error``. The temporary is removed in every failure.
     suffix : str
         Appended to the temporary name (for libraries that insist on an extension).
     """
 
-    def __init__(self, target, *, overwrite: bool = False, error: type[Exception] = OSError, suffix: str = ""):
+    def __init__(self, target, *, overwrite: bool = False, error: type[Exception] = OSError,
+                 storage: type[Exception] | None = None, suffix: str = ""):
         self.target = check_target(target, overwrite, error)
-        self.overwrite, self.error = overwrite, error
+        self.overwrite, self.error, self.storage = overwrite, error, storage or error
         if not self.target.parent.is_dir():
-            raise error(f"{self.target}: the folder {self.target.parent} does not exist")
+            raise self.storage(f"{self.target}: the folder {self.target.parent} does not exist")
         remove_stale_partials(self.target)
         self.tmp = partial_path(self.target, suffix)
 
@@ -139,7 +142,7 @@ class PendingOutput:
         """Remove the temporary; the exception to raise for ``exc`` (OSErrors become :attr:`error`)."""
         self.discard()
         if isinstance(exc, OSError) and exc.errno is not None:  # from the system, not one of our messages
-            return storage_error(self.target, exc, self.error)
+            return storage_error(self.target, exc, self.storage)
         return exc
 
     def commit(self) -> None:
@@ -158,12 +161,13 @@ class PendingOutput:
 
 
 @contextlib.contextmanager
-def atomic_output(target, *, overwrite: bool = False, error: type[Exception] = OSError, suffix: str = ""):
+def atomic_output(target, *, overwrite: bool = False, error: type[Exception] = OSError,
+                  storage: type[Exception] | None = None, suffix: str = ""):
     """Context manager yielding a temporary path to write ``target`` at; renamed into place on success.
 
     Arguments as :class:`PendingOutput`.
     """
-    out = PendingOutput(target, overwrite=overwrite, error=error, suffix=suffix)
+    out = PendingOutput(target, overwrite=overwrite, error=error, storage=storage, suffix=suffix)
     try:
         yield out.tmp
     except BaseException as exc:

@@ -34,7 +34,12 @@ def detect_format(path: Path) -> str:
         return "dv"
     import yaml
 
-    data = yaml.safe_load(path.read_text())
+    from ..geometry import CalibrationError
+
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise CalibrationError(f"{path}: not a YAML calibration file ({' '.join(str(exc).split())})") from None
     return "dsec" if isinstance(data, dict) and "intrinsics" in data else "kalibr"
 
 

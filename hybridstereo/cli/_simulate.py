@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from ._args import non_negative_float, non_negative_int, positive_float
+
 
 def _on_off(value: str) -> bool:
     if value not in ("on", "off"):
@@ -18,17 +20,20 @@ def register(subparsers):
         "simulate",
         help="simulate one stereo event sequence (scene + IR projector + DAVIS346 pair) into DIR/<sequence>/")
     parser.add_argument("--preset", required=True, choices=PRESETS, help="named scene")
-    parser.add_argument("--duration", type=float, default=1.0, metavar="SECONDS", help="length (default 1 s)")
+    parser.add_argument("--duration", type=positive_float, default=1.0, metavar="SECONDS", help="length (default 1 s)")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder that receives the sequence folder")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the layout, pattern and noise (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seed of the layout, pattern and noise (default 0)")
     parser.add_argument("--projector", choices=("on", "off"), default="on", help="structured light (default on)")
     parser.add_argument("--light", choices=("normal", "low"), default="normal", help="ambient light level")
     parser.add_argument("--motion", choices=("static", "slow", "fast", "vibration"), default=None,
                         help="motion condition (default: the preset's own)")
-    parser.add_argument("--f-mod", type=float, default=60.0, metavar="HZ", help="projector modulation (default 60)")
+    parser.add_argument("--f-mod", type=positive_float, default=60.0, metavar="HZ",
+                        help="projector modulation (default 60)")
     parser.add_argument("--modulation", choices=("square", "sine"), default="square")
-    parser.add_argument("--label-rate", type=float, default=20.0, metavar="HZ", help="label rate (default 20)")
-    parser.add_argument("--aps-rate", type=float, default=0.0, metavar="HZ", help="APS frame rate (0 = none)")
+    parser.add_argument("--label-rate", type=positive_float, default=20.0, metavar="HZ", help="label rate (default 20)")
+    parser.add_argument("--aps-rate", type=non_negative_float, default=0.0, metavar="HZ",
+                        help="APS frame rate (0 = none)")
     for side in ("left", "right"):
         parser.add_argument(f"--distortion-{side}", type=float, nargs="+", default=None, metavar="K",
                             help=f"radtan lens distortion of the {side} camera: k1 k2 p1 p2 [k3] (default none)")

@@ -2,22 +2,24 @@
 
 from __future__ import annotations
 
+from ._args import non_negative_float, non_negative_int, positive_float, positive_int
+
 
 def register(subparsers):
     parser = subparsers.add_parser(
         "simulate-dataset", help="write the default simulated dataset (train/val/test split fixed by seed; resumable)")
     parser.add_argument("--out", required=True, metavar="DIR", help="dataset root")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the plan and of every sequence (default 0)")
-    parser.add_argument("--train", type=int, default=6, help="training sequences (default 6)")
-    parser.add_argument("--val", type=int, default=1, help="validation sequences (default 1)")
-    parser.add_argument("--test", type=int, default=1, help="simulated test sequences (default 1)")
-    parser.add_argument("--duration", type=float, default=2.0, metavar="SECONDS", help="length of each (default 2 s)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seed of the plan and of every sequence (default 0)")
+    parser.add_argument("--train", type=non_negative_int, default=6, help="training sequences (default 6)")
+    parser.add_argument("--val", type=non_negative_int, default=1, help="validation sequences (default 1)")
+    parser.add_argument("--test", type=non_negative_int, default=1, help="simulated test sequences (default 1)")
+    parser.add_argument("--duration", type=positive_float, default=2.0, metavar="SECONDS", help="length of each (default 2 s)")
     parser.add_argument("--no-real-pair", action="store_true",
                         help="leave out the Middlebury motorcycle active recording of the test split")
-    parser.add_argument("--aps-rate", type=float, default=0.0, metavar="HZ",
+    parser.add_argument("--aps-rate", type=non_negative_float, default=0.0, metavar="HZ",
                         help="also render grey APS frames at this rate (events + frames training; 30 Hz serves "
                              "5/10/15 Hz subsampling); default 0 = no frames")
-    parser.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPU count)")
+    parser.add_argument("--workers", type=positive_int, default=None, help="parallel processes (default: CPU count)")
     parser.set_defaults(func=run)
     return parser
 

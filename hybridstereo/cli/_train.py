@@ -2,15 +2,27 @@
 
 from __future__ import annotations
 
+import argparse
+import re
+
+from ._args import device, int_list, non_negative_float, non_negative_int, positive_float, positive_int
+
+_CROP = re.compile(r"(\d+):(\d+)x(\d+)")
+
 
 def _crop_schedule(text: str):
     """``"0:128x256,2000:256x320"`` → ((0, 128, 256), (2000, 256, 320)) (from_step:HEIGHTxWIDTH)."""
     entries = []
     for part in text.split(","):
-        start, size = part.split(":")
-        h, w = size.lower().split("x")
-        entries.append((int(start), int(h), int(w)))
+        m = _CROP.fullmatch(part.strip().lower())
+        if m is None:
+            raise argparse.ArgumentTypeError(f"expected from_step:HEIGHTxWIDTH entries such as 0:128x256, got {part!r}")
+        entries.append(tuple(int(v) for v in m.groups()))
     return tuple(entries)
+
+
+def _device(text: str) -> str:
+    return text if text == "auto" else device(text)
 
 
 def register(subparsers):
@@ -26,38 +38,38 @@ def register(subparsers):
                    choices=["activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion"])
     p.add_argument("--modality", default=None, choices=["events", "frames", "events+frames"],
                    help="inputs of activeeventnet_plus_fusion (default: events+frames for it, events otherwise)")
-    p.add_argument("--frame-rate", type=float, default=None, metavar="HZ",
+    p.add_argument("--frame-rate", type=non_negative_float, default=None, metavar="HZ",
                    help="APS rate the dataset's frames are subsampled to (default 15 when the modality uses "
                         "frames; the dataset needs frames: simulate-dataset --aps-rate)")
-    p.add_argument("--max-disp", type=int, default=192)
+    p.add_argument("--max-disp", type=positive_int, default=192)
     p.add_argument("--cost-volume", default="dynamic", choices=["dynamic", "attention", "concat", "correlation"])
     p.add_argument("--conv", default="mobilenet", choices=["mobilenet", "standard"])
     p.add_argument("--temporal-cell", default="etc", choices=["etc", "etc_two_gate", "convgru", "convlstm"])
-    p.add_argument("--num-bins", type=int, default=3)
+    p.add_argument("--num-bins", type=positive_int, default=3)
     p.add_argument("--representation", default="paper_image")
-    p.add_argument("--window-us", type=int, default=None, help="bin length (default: label spacing)")
-    p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--window-us", type=positive_int, default=None, help="bin length (default: label spacing)")
+    p.add_argument("--batch-size", type=positive_int, default=4)
     p.add_argument("--recipe", choices=["default", "paper"], default="default",
                    help="default: AdamW, warm-up + cosine in steps, clipping, weight EMA, coarse intermediate "
                         "stages, augmentation, BatchNorm re-estimation; paper: the paper's Adam and epoch milestones")
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--epochs", type=int, default=50)
-    p.add_argument("--steps", type=int, default=None, help="run length in optimiser steps (default: --epochs)")
-    p.add_argument("--warmup-steps", type=int, default=100)
-    p.add_argument("--lr-milestones", default="10,12,14,16", help="paper recipe: epochs at which lr is halved")
-    p.add_argument("--curriculum", type=float, default=0.0,
+    p.add_argument("--lr", type=positive_float, default=1e-3)
+    p.add_argument("--epochs", type=positive_int, default=50)
+    p.add_argument("--steps", type=positive_int, default=None, help="run length in optimiser steps (default: --epochs)")
+    p.add_argument("--warmup-steps", type=non_negative_int, default=100)
+    p.add_argument("--lr-milestones", type=int_list, default="10,12,14,16", help="paper recipe: epochs at which lr is halved")
+    p.add_argument("--curriculum", type=non_negative_float, default=0.0,
                    help="fraction of each batch from random-dot scenes rendered as event images (1: only those)")
-    p.add_argument("--ema-decay", type=float, default=0.999)
-    p.add_argument("--crop-schedule", default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
+    p.add_argument("--ema-decay", type=non_negative_float, default=0.999)
+    p.add_argument("--crop-schedule", type=_crop_schedule, default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--val-every", type=int, default=500)
-    p.add_argument("--val-samples", type=int, default=200, help="fixed validation samples (evenly spaced)")
-    p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--val-every", type=positive_int, default=500)
+    p.add_argument("--val-samples", type=positive_int, default=200, help="fixed validation samples (evenly spaced)")
+    p.add_argument("--checkpoint-every", type=positive_float, default=60.0, metavar="SECONDS")
     p.add_argument("--budget", default=None, help="stop this run after N steps ('500', '500steps') or time ('30m', '2h')")
-    p.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
-    p.add_argument("--device", default="auto")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch intra-op threads")
+    p.add_argument("--device", type=_device, default="auto", help="auto (default), cpu, cuda, cuda:N or mps")
     p.add_argument("--init-weights", default=None, metavar="FILE",
                    help="fine-tune: start a new run from these weights (same model settings); ignored on resume")
     p.set_defaults(func=run)
@@ -81,8 +93,7 @@ def run(args) -> int:
         cost_volume=args.cost_volume, conv=args.conv,
         temporal_cell=args.temporal_cell, num_bins=args.num_bins, representation=args.representation,
         window_us=args.window_us, batch_size=args.batch_size, lr=args.lr, epochs=args.epochs,
-        lr_milestones=tuple(int(v) for v in args.lr_milestones.split(",") if v),
-        crop_schedule=_crop_schedule(args.crop_schedule), precision=args.precision, seed=args.seed,
+        lr_milestones=args.lr_milestones, crop_schedule=args.crop_schedule, precision=args.precision, seed=args.seed,
         val_every=args.val_every, val_max_samples=args.val_samples, checkpoint_every_s=args.checkpoint_every,
         total_steps=args.steps, **extra)
     steps, minutes = parse_budget(args.budget)

@@ -100,8 +100,9 @@ def _census_pattern(max_disp: int) -> StreamMethod:
 def _learned(model: str, *, weights=None, precision: str = "auto", device: str = "cpu", guided: bool = False,
              max_disp: int = CLASSICAL_MAX_DISP, guidance=None) -> StreamMethod:
     from .. import resolve_precision
-    from ..learned import classical_hints, load_network, predict, prepare_for_inference
+    from ..learned import check_device, classical_hints, load_network, predict, prepare_for_inference
 
+    check_device(device)
     precision = resolve_precision(precision, device)  # before loading: an unsupported precision fails fast
     # as predict(model=...) resolves it: missing shipped weights raise MissingWeightsError saying how to
     # train them; a file holding the other network raises WeightsError
@@ -194,9 +195,10 @@ def _weights_frame_rate(weights) -> float | None:
 def _fusion(*, weights=None, precision: str = "auto", device: str = "cpu", modality: str | None = None,
             frame_rate_hz: float | None = None) -> StreamMethod:
     from .. import resolve_precision
-    from ..learned import ModelSettingsError, load_network, predict, prepare_for_inference
+    from ..learned import ModelSettingsError, check_device, load_network, predict, prepare_for_inference
     from ..learned._fusion import MODALITIES
 
+    check_device(device)
     precision = resolve_precision(precision, device)
 
     network = load_network("activeeventnet_plus_fusion", weights).eval()

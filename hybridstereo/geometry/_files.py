@@ -34,8 +34,8 @@ def _load_yaml(path) -> dict:
 
     p = Path(path)
     try:
-        text = p.read_text()
-    except OSError as exc:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
         raise CalibrationError(f"{p}: cannot read calibration file ({exc})") from exc
     try:
         data = yaml.safe_load(text)
@@ -303,8 +303,8 @@ def read_dv_calibration(path, *, left: str | None = None, right: str | None = No
     p = Path(path)
     src = str(p)
     try:
-        text = p.read_text()
-    except OSError as exc:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
         raise CalibrationError(f"{p}: cannot read calibration file ({exc})") from exc
     if p.suffix.lower() == ".json" or text.lstrip().startswith("{"):
         try:

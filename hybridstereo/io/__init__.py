@@ -19,14 +19,14 @@ from __future__ import annotations
 import importlib
 
 from ._convert import OUTPUT_FORMATS, convert
-from ._errors import RecordingError, SensorSizeWarning
+from ._errors import RecordingError, SensorSizeWarning, StorageError
 from ._open import detect_format, open
 from ._recording import TRIGGER_DTYPE, Recording
 
 _SUBMODULES = ("aedat4", "dataset", "h5", "paper", "rosbag", "text")
 
-__all__ = ["OUTPUT_FORMATS", "TRIGGER_DTYPE", "Recording", "RecordingError", "SensorSizeWarning", "convert",
-           "detect_format", "open", *_SUBMODULES]
+__all__ = ["OUTPUT_FORMATS", "TRIGGER_DTYPE", "Recording", "RecordingError", "SensorSizeWarning", "StorageError",
+           "convert", "detect_format", "open", *_SUBMODULES]
 
 
 def __getattr__(name: str):

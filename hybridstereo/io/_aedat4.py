@@ -28,7 +28,7 @@ import numpy as np
 
 from .._atomic import PendingOutput
 from ..events import EVENT_DTYPE, EventStream
-from ._errors import RecordingError, where
+from ._errors import RecordingError, StorageError, where
 from ._recording import (TRIGGER_DTYPE, CameraSource, Recording, check_sensor_size, resolve_sensor_size,
                          validate_events)
 
@@ -406,7 +406,8 @@ class Aedat4Writer:
             raise RecordingError(f"packet_events must be a positive integer, got {packet_events!r}")
         if Path(path).suffix.lower() != ".aedat4":
             raise RecordingError(f"{where(path)}AEDAT4 output must end in .aedat4 (dv-processing requires it)")
-        self._out = PendingOutput(path, overwrite=overwrite, error=RecordingError, suffix=".aedat4")
+        self._out = PendingOutput(path, overwrite=overwrite, error=RecordingError, storage=StorageError,
+                                  suffix=".aedat4")
         self.path, self._tmp = self._out.target, self._out.tmp
         self._backend, self._frames, self._triggers = backend, frames, triggers
         self._offset = int(t_offset_us)
@@ -427,7 +428,7 @@ class Aedat4Writer:
         """Remove the temporary file; the error to raise for ``exc`` (I/O failures become RecordingError)."""
         if isinstance(exc, RuntimeError):  # faery and dv report I/O errors (a full disk) as RuntimeError
             self._out.discard()
-            return RecordingError(f"{where(self.path)}writing failed: {exc}; nothing was written")
+            return StorageError(f"{where(self.path)}writing failed: {exc}; nothing was written")
         return self._out.failed(exc)
 
     def _guarded(self, fn, *args) -> None:

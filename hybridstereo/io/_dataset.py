@@ -25,7 +25,7 @@ import numpy as np
 
 from .._atomic import PendingOutput, check_target, storage_error
 from ..events import EventStream
-from ._errors import RecordingError, where
+from ._errors import RecordingError, StorageError, where
 from ._h5 import DsecH5Source, H5EventWriter
 from ._recording import Recording, check_sensor_size
 
@@ -175,11 +175,11 @@ class SequenceWriter:
         self._t_offset = None if t_offset_us is None else int(t_offset_us)
         try:
             self.seq_dir.parent.mkdir(parents=True, exist_ok=True)
-            self._out = PendingOutput(self.seq_dir, overwrite=overwrite, error=RecordingError)
+            self._out = PendingOutput(self.seq_dir, overwrite=overwrite, error=RecordingError, storage=StorageError)
             self._tmp = self._out.tmp
             self._tmp.mkdir()
         except OSError as exc:
-            raise storage_error(self.seq_dir, exc, RecordingError) from exc
+            raise storage_error(self.seq_dir, exc, StorageError) from exc
         self._writers: dict[str, H5EventWriter] = {}
         self._labels: list[int] = []
         self._frames: dict[str, list[int]] = {}

@@ -15,6 +15,13 @@ class RecordingError(EventFormatError):
     """
 
 
+class StorageError(RecordingError, OSError):
+    """Writing a recording failed on the storage: a full disk, a read-only or missing folder.
+
+    The partial output was removed. Both a :class:`RecordingError` and an ``OSError``.
+    """
+
+
 class SensorSizeWarning(UserWarning):
     """The sensor size was not stored anywhere and was guessed as max coordinate + 1."""
 

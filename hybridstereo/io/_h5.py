@@ -23,7 +23,7 @@ import numpy as np
 
 from .._atomic import PendingOutput
 from ..events import EVENT_DTYPE, EventStream
-from ._errors import RecordingError, where
+from ._errors import RecordingError, StorageError, where
 from ._recording import (CameraSource, Recording, check_sensor_size, check_time_base, resolve_sensor_size,
                          validate_events, validate_fields)
 
@@ -588,7 +588,7 @@ class H5EventWriter:
         if not isinstance(chunk_events, (int, np.integer)) or chunk_events <= 0:
             raise RecordingError(f"chunk_events must be a positive integer, got {chunk_events!r}")
         self._size = None if width is None and height is None else check_sensor_size((width, height), path)
-        self._out = PendingOutput(path, overwrite=overwrite, error=RecordingError)
+        self._out = PendingOutput(path, overwrite=overwrite, error=RecordingError, storage=StorageError)
         self.path = self._out.target
         self._t_offset = None if t_offset_us is None else int(t_offset_us)
         self._chunk = int(chunk_events)

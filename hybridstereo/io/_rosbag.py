@@ -21,7 +21,7 @@ import numpy as np
 
 from .._atomic import PendingOutput
 from ..events import EVENT_DTYPE, EventStream
-from ._errors import RecordingError, where
+from ._errors import RecordingError, StorageError, where
 from ._recording import CameraSource, Recording, check_sensor_size, resolve_sensor_size, validate_events
 
 EVENT_MSG = """\
@@ -432,7 +432,7 @@ class BagWriter:
         self._sizes = {t: check_sensor_size(size, path) for t, size in topics.items()}
         self._offset, self._ros, self._per_message = int(t_offset_us), ros, int(events_per_message)
         self._max_us = (2**32 if ros == "ros1" else 2**31) * 1_000_000 - 1
-        self._out = PendingOutput(path, overwrite=overwrite, error=RecordingError)
+        self._out = PendingOutput(path, overwrite=overwrite, error=RecordingError, storage=StorageError)
         self.path = self._out.target
         tmp = self._out.tmp
         self._writer = rosbag1.Writer(tmp) if ros == "ros1" else rosbag2.Writer(tmp, version=9)

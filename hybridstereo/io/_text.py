@@ -26,7 +26,7 @@ import numpy as np
 
 from .._atomic import atomic_output
 from ..events import EVENT_DTYPE, EventStream
-from ._errors import RecordingError, where
+from ._errors import RecordingError, StorageError, where
 from ._recording import ArraySource, Recording, resolve_sensor_size
 
 _FIELD_ALIASES = {"x": "x", "y": "y", "t": "t", "ts": "t", "timestamp": "t", "timestamps": "t", "time": "t",
@@ -238,7 +238,8 @@ def write_text(path, stream: EventStream, *, t_unit: str = "us", header: bool = 
     d = delimiter
     lines = np.char.add(np.char.add(np.char.add(t_col, d + ""), np.char.add(stream.x.astype(str), d)),
                         np.char.add(np.char.add(stream.y.astype(str), d), stream.p.astype(str)))
-    with atomic_output(path, overwrite=overwrite, error=RecordingError) as tmp, open(tmp, "w", encoding="ascii") as fh:
+    with atomic_output(path, overwrite=overwrite, error=RecordingError, storage=StorageError) as tmp, \
+            open(tmp, "w", encoding="ascii") as fh:
         if header:
             fh.write(f"{stream.width}{d}{stream.height}\n")
         if t_offset_us:
@@ -416,5 +417,6 @@ def write_npz(path, streams: Mapping[str, EventStream] | EventStream, *, t_offse
             raise RecordingError(f"camera name {cam!r} must not contain '/'")
         arrays.update({f"{cam}/x": s.x, f"{cam}/y": s.y, f"{cam}/t": s.t, f"{cam}/p": s.p,
                        f"{cam}/width": np.int64(s.width), f"{cam}/height": np.int64(s.height)})
-    with atomic_output(path, overwrite=overwrite, error=RecordingError) as tmp, open(tmp, "wb") as fh:
+    with atomic_output(path, overwrite=overwrite, error=RecordingError, storage=StorageError) as tmp, \
+            open(tmp, "wb") as fh:
         (np.savez_compressed if compressed else np.savez)(fh, **arrays)

@@ -204,6 +204,8 @@ def simulate_dataset(out_dir, plan: DatasetPlan | None = None, *, workers: int |
     """
     from tqdm import tqdm
 
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise SimulationError(f"workers must be a positive integer (processes) or None, got {workers!r}")
     plan = plan or DatasetPlan()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
