@@ -31,8 +31,9 @@ def test_eval_writes_tables_and_figures(dataset, tmp_path):
                  "--max-disp", "32", "--figures", "1"]) == 0
     with open(out / "results.csv") as fh:
         rows = {r["method"]: r for r in csv.DictReader(fh)}
-    assert set(rows) == {"sgbm", "census"}
-    for r in rows.values():
+    assert set(rows) == {"sgbm", "census", "floor"}
+    assert float(rows["sgbm"]["epe"]) < float(rows["floor"]["epe"])  # matching beats one constant
+    for r in (rows["sgbm"], rows["census"]):
         assert r["sequence"] == "test/plane"
         assert float(r["epe"]) < 1.0 and float(r["density"]) > 0.3 and float(r["ms"]) > 0
     assert "### Overall" in (out / "results.md").read_text()

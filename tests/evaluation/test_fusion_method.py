@@ -102,6 +102,7 @@ def test_eval_cli_with_the_fusion_method(dataset, weights, tmp_path):
                  "--weights", f"activeeventnet_plus_fusion={weights['events+frames']}", "--frame-rate", "25",
                  "--modality", "events+frames", "--out", str(out)]) == 0
     with open(out / "results.csv") as fh:
-        (row,) = list(csv.DictReader(fh))
+        row, floor = list(csv.DictReader(fh))
     assert row["method"] == "activeeventnet_plus_fusion" and float(row["density"]) == 1.0
+    assert floor["method"] == "floor" and floor["n_frames"] == row["n_frames"]
     assert int(row["n_frames"]) == 2  # labels at 100 and 150 ms have 2 bins of 50 ms before them

@@ -81,7 +81,7 @@ def test_eval_cli_with_a_guided_method(dataset, weights, tmp_path):
                  "--out", str(out)]) == 0
     with open(out / "results.csv") as fh:
         rows = {r["method"]: r for r in csv.DictReader(fh)}
-    assert set(rows) == {"census_pattern", "activeeventnet_guided"}
+    assert set(rows) == {"census_pattern", "activeeventnet_guided", "floor"}
     assert float(rows["activeeventnet_guided"]["density"]) == 1.0  # dense, unlike its hints
     assert float(rows["census_pattern"]["epe"]) < 1.0
 

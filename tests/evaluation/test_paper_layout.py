@@ -95,8 +95,8 @@ def test_eval_cli_on_the_paper_layout(paper_root, tmp_path):
     with open(out / "results.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert {(r["sequence"], r["method"]) for r in rows} == {(s, m) for s in ("test/a", "test/b")
-                                                            for m in ("sgbm", "census")}
-    for r in rows:  # census on a known-disparity plane recovers it
+                                                            for m in ("sgbm", "census", "floor")}
+    for r in (r for r in rows if r["method"] != "floor"):  # census on a known-disparity plane recovers it
         assert float(r["density"]) > 0.2 and float(r["ms"]) > 0
         limit = 0.5 if r["method"] == "census" else 1.0
         assert float(r["epe"]) < limit and float(r["d1"]) < 0.05, r

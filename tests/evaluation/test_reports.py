@@ -36,5 +36,5 @@ def test_nested_and_odd_meta_values_are_left_out_of_the_grouping(tmp_path):
     assert "### By projector" not in text  # one plain value ("dots") only: no table
     assert "### By motion" not in text
     with open(csv_path) as fh:
-        assert len(list(csv.DictReader(fh))) == 3
+        assert len(list(csv.DictReader(fh))) == 6  # 3 sequences × (oracle + the floor)
     assert sorted(p.name for p in out.iterdir()) == ["partial", "results.csv", "results.md"]  # no temporary left
