@@ -41,6 +41,7 @@ TRIGGER_TYPES = {
 }
 _TYPE_IDS = {"EVTS": "events", "FRME": "frames", "TRIG": "triggers", "IMUS": "imu"}
 _FAR_FUTURE_US = 2**62
+_INT64_MAX = 2**63 - 1
 #: Events per AEDAT4 packet written (dv decompresses whole packets for a window).
 DEFAULT_PACKET_EVENTS = 10_000
 
@@ -211,6 +212,12 @@ class Aedat4Source(CameraSource):
         self.path, self.name = path, camera
         self._ev, self._fr, self._tr = events, frames, triggers
         self.t_offset_us = 0
+        for info in (events, frames, triggers):  # reads cover [0, 2^62) µs: nothing outside may be dropped silently
+            if info is not None and info.start_t is not None and not 0 <= info.start_t <= info.end_t < _FAR_FUTURE_US:
+                raise RecordingError(
+                    f"{where(path)}camera '{camera}': {info.kind} stream {info.track_id} has timestamps "
+                    f"[{info.start_t}, {info.end_t}] µs, outside [0, {_FAR_FUTURE_US}) (corrupted packet table?)"
+                )
         try:
             dv = _dv()
             self._rec = (dv.io.MonoCameraRecording(str(path)) if single_camera and events.source is None
@@ -499,9 +506,11 @@ class Aedat4Writer:
             )
         if len(events) == 0:
             return
+        first, last = int(events.t[0]) + self._offset, int(events.t[-1]) + self._offset  # Python ints: no wrap
+        if first < 0 or last > _INT64_MAX:
+            raise RecordingError(f"append_events({camera!r}): t + t_offset_us spans [{first}, {last}] µs; AEDAT4 "
+                                 f"needs 0 <= t <= {_INT64_MAX}")
         t = events.t + np.int64(self._offset)
-        if t[0] < 0:
-            raise RecordingError(f"append_events({camera!r}): t + t_offset_us = {t[0]} < 0; AEDAT4 needs t ≥ 0")
         last = self._last[camera]
         if last is not None and t[0] < last:
             raise RecordingError(

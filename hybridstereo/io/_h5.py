@@ -660,12 +660,13 @@ class H5EventWriter:
                 f"{where(self.path)}chunk starts at t = {t[0]} µs, before the last written event ({self._last_t} µs); "
                 "append chunks in time order"
             )
-        rel = t - np.int64(self._t_offset)
-        if rel[0] < 0 or rel[-1] >= _UINT32_SPAN:
+        first, last = int(t[0]) - self._t_offset, int(t[-1]) - self._t_offset  # Python ints: no wrap-around
+        if first < 0 or last >= _UINT32_SPAN:
             raise RecordingError(
                 f"{where(self.path)}t - t_offset must fit uint32 [0, {_UINT32_SPAN - 1}] µs; chunk spans "
-                f"[{rel[0]}, {rel[-1]}] µs relative to t_offset = {self._t_offset} (pass t_offset_us or split the file)"
+                f"[{first}, {last}] µs relative to t_offset = {self._t_offset} (pass t_offset_us or split the file)"
             )
+        rel = t - np.int64(self._t_offset)
         a, b = self._n, self._n + n
         for k, values in (("x", stream.x), ("y", stream.y), ("t", rel.astype(np.uint32)), ("p", stream.p)):
             self._ds[k].resize((b,))

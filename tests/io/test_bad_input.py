@@ -158,3 +158,23 @@ def test_claimed_sizes_do_not_allocate(tmp_path):
         out = subprocess.run([sys.executable, "-c", code, str(f)], capture_output=True, text=True, timeout=60)
         assert out.returncode == 0, out.stderr
         assert int(out.stdout.split()[-1]) * 1024 < 1 << 30
+
+
+def test_bag_times_beyond_ros_time_are_refused(tmp_path):
+    from hybridstereo.io.rosbag import write_bag
+
+    with pytest.raises(RecordingError, match="beyond ROS1 time"):
+        write_bag(tmp_path / "a.bag", {"/e": SMALL}, t_offset_us=2**62)
+    with pytest.raises(RecordingError, match="beyond ROS2 time"):
+        write_bag(tmp_path / "b", {"/e": SMALL}, t_offset_us=2**31 * 1_000_000, ros="ros2")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_aedat4_times_that_would_wrap_or_be_dropped(tmp_path):
+    from hybridstereo.io.aedat4 import write_aedat4
+
+    with pytest.raises(RecordingError, match="AEDAT4 needs 0 <= t <= 9223372036854775807"):
+        write_aedat4(tmp_path / "a.aedat4", {"L": SMALL}, t_offset_us=2**63 - 5)
+    write_aedat4(tmp_path / "b.aedat4", {"L": SMALL}, t_offset_us=2**62)  # valid int64, beyond what reads cover
+    with pytest.raises(RecordingError, match="outside \\[0, 4611686018427387904\\)"):
+        open(tmp_path / "b.aedat4")
