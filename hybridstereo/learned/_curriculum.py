@@ -150,20 +150,31 @@ def _codes(ids, fire, off, miss, noise, hot, rng):
     return code
 
 
+def _given(disparity, height: int, width: int) -> np.ndarray:
+    d = np.asarray(disparity, dtype=np.float64)
+    if d.shape != (height, width) or not np.isfinite(d).all() or d.min() < 0:
+        raise ModelSettingsError(f"disparity: expected finite values ≥ 0 of shape {(height, width)}, got shape {d.shape}")
+    xs = np.arange(width * _SUPER) / _SUPER
+    return np.stack([np.interp(xs, np.arange(width), row) for row in d]).astype(np.float32)
+
+
 def render_pair(rng: np.random.Generator, height: int, width: int, *, num_bins: int = 1,
-                settings: CurriculumSettings = CurriculumSettings()):
+                settings: CurriculumSettings = CurriculumSettings(), disparity=None):
     """One random scene as ``(left_codes, right_codes, disparity)``.
+
+    ``disparity`` (``[H, W]`` px, optional): the left-view disparity to render instead of random planes
+    (a constant shift, a slanted plane; interpolated linearly along rows at 1/4 px).
 
     Returns
     -------
     left_codes, right_codes : ndarray, shape (num_bins, height, width), uint8
         Paper-image class codes (0 white, 1 ON, 2 OFF) of ``num_bins`` bins of a static scene.
     disparity : ndarray, shape (height, width), float32
-        Dense left-view disparity (px), in ``[min_disp, 0.85·max_disp]``.
+        Dense left-view disparity (px), in ``[min_disp, 0.85·max_disp]`` (or the one given).
     """
     if height < 8 or width < 8:
         raise ModelSettingsError(f"curriculum images must be at least 8×8, got {height}×{width}")
-    disparity_hr = _planes(rng, height, width, settings)
+    disparity_hr = _planes(rng, height, width, settings) if disparity is None else _given(disparity, height, width)
     density = rng.uniform(*settings.dot_density)
     ids_hr = _texture(rng, height, width, density)
     left_ids = ids_hr[:, ::_SUPER]

@@ -147,3 +147,29 @@ def test_coarse_stage_agrees_with_the_full_resolution_head_on_a_peaked_cost():
             coarse = net.heads.coarse_stage(0, cost, (32, 64))
         assert float((full - coarse).abs().max()) < 1e-3, plane
         assert math.isclose(float(coarse.mean()), 4 * plane + 1.5, abs_tol=1e-3)
+
+
+def test_curriculum_renders_a_given_disparity():
+    plane = 6.0 + 0.05 * np.arange(64)[None, :].repeat(32, 0)
+    left, right, d = render_pair(np.random.default_rng(0), 32, 64, settings=CLEAN, disparity=plane)
+    assert np.allclose(d, plane, atol=1e-5)
+    agree, n = _agreement(left[0], right[0], d)
+    assert n > 50 and agree > 0.9
+    with pytest.raises(ModelSettingsError, match="disparity"):
+        render_pair(np.random.default_rng(0), 32, 64, disparity=plane[:, :10])
+
+
+def test_matching_check_scores_a_network_that_answers_the_truth():
+    from hybridstereo.learned import matching_check
+
+    class Oracle(ActiveEventNet):
+        """Answers 8 px everywhere: right at the 8 px shift, 4 px off at 4 and 12."""
+
+        def disparity_and_confidence(self, left, right, **kwargs):  # what predict runs
+            answer = torch.full((left.shape[0], *left.shape[-2:]), 8.0)
+            return answer, torch.ones_like(answer)
+
+    rows = matching_check(Oracle(max_disp=48).eval(), height=32, width=64, shifts=(4, 8, 12), planes=())
+    assert [r["case"] for r in rows] == ["shift 4 px", "shift 8 px", "shift 12 px"]
+    assert [round(r["median_error"], 4) for r in rows] == [4.0, 0.0, 4.0]
+    assert all(r["moved"] == 0.0 for r in rows)  # it ignores the right view
