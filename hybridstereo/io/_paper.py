@@ -23,9 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_output, check_target
 from .._errors import EventFormatError, ShapeError
 from ..events import EventStream
-from ._errors import RecordingError, where
+from ._errors import RecordingError, StorageError, where
 
 NETWORK_SIZE = (352, 272)  #: (width, height) the real data is padded to
 
@@ -288,20 +289,30 @@ def _natural(p: Path):
     return (0, int(stem), "") if stem.isdigit() else (1, 0, stem)
 
 
-def write_paper_sample(folder, name: str, left: EventStream, right: EventStream, depth=None) -> None:
-    """Write one sample in the paper's layout under ``folder`` (a sequence folder): x, y, p (+ t) .npy files."""
+def write_paper_sample(folder, name: str, left: EventStream, right: EventStream, depth=None, *,
+                       overwrite: bool = False) -> None:
+    """Write one sample in the paper's layout under ``folder`` (a sequence folder): x, y, p (+ t) .npy files.
+
+    Each file is written under a temporary name and renamed into place; existing files of the
+    sample are replaced only with ``overwrite=True``.
+    """
     folder = Path(folder)
+    arrays = {}
     for sub, s in (("left_event_npys_corrected", left), ("right_event_npys_corrected", right)):
         if not isinstance(s, EventStream):
             raise RecordingError(f"write_paper_sample: {sub[:5]} must be an EventStream")
-        (folder / sub).mkdir(parents=True, exist_ok=True)
         arr = np.empty(len(s), dtype=[("x", "<u2"), ("y", "<u2"), ("p", "u1"), ("t", "<i8")])
         arr["x"], arr["y"], arr["p"], arr["t"] = s.x, s.y, s.p, s.t
-        np.save(folder / sub / f"{name}.npy", arr)
+        arrays[sub] = arr
     if depth is not None:
         d = np.asarray(depth)
         if d.ndim != 2:
             raise ShapeError(f"depth: expected [H, W], found shape {d.shape}")
-        (folder / "depth_npys_corrected").mkdir(parents=True, exist_ok=True)
-        np.save(folder / "depth_npys_corrected" / f"{name}.npy", d)
-
+        arrays["depth_npys_corrected"] = d
+    for sub in arrays:
+        check_target(folder / sub / f"{name}.npy", overwrite, RecordingError)
+    for sub, arr in arrays.items():
+        (folder / sub).mkdir(parents=True, exist_ok=True)
+        with atomic_output(folder / sub / f"{name}.npy", overwrite=overwrite, error=RecordingError,
+                           storage=StorageError) as tmp, open(tmp, "wb") as fh:
+            np.save(fh, arr)

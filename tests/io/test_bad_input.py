@@ -178,3 +178,13 @@ def test_aedat4_times_that_would_wrap_or_be_dropped(tmp_path):
     write_aedat4(tmp_path / "b.aedat4", {"L": SMALL}, t_offset_us=2**62)  # valid int64, beyond what reads cover
     with pytest.raises(RecordingError, match="outside \\[0, 4611686018427387904\\)"):
         open(tmp_path / "b.aedat4")
+
+
+def test_paper_sample_files_follow_the_overwrite_rule(tmp_path):
+    from hybridstereo.io.paper import write_paper_sample
+
+    write_paper_sample(tmp_path, "0", SMALL, SMALL, depth=np.ones((10, 10), np.float32))
+    with pytest.raises(RecordingError, match="0.npy: already exists"):
+        write_paper_sample(tmp_path, "0", SMALL, SMALL)
+    write_paper_sample(tmp_path, "0", SMALL, SMALL, overwrite=True)
+    assert not [p for p in tmp_path.rglob("*") if ".partial-" in p.name]
