@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import glob
+import io
 import os
 import shutil
 import uuid
@@ -176,3 +177,60 @@ def atomic_output(target, *, overwrite: bool = False, error: type[Exception] = O
             raise
         raise failure from exc
     out.commit()
+
+
+class GuardedFile(io.RawIOBase):
+    """An unbuffered binary file (e.g. for HDF5's ``fileobj`` driver) that records its first write failure.
+
+    HDF5 cannot close a file after a failed write (a full disk): it retries the flush and the
+    process dies (SIGSEGV/SIGBUS). Here the first OSError is kept in :attr:`failure` and later
+    writes are dropped, so HDF5 closes normally and the writer can report the error and
+    delete the file.
+    """
+
+    def __init__(self, path):
+        super().__init__()
+        self._fh = open(path, "w+b", buffering=0)
+        self.failure: OSError | None = None
+
+    def readable(self):
+        return True
+
+    def writable(self):
+        return True
+
+    def seekable(self):
+        return True
+
+    def seek(self, pos, whence=0):
+        return self._fh.seek(pos, whence)
+
+    def tell(self):
+        return self._fh.tell()
+
+    def readinto(self, buffer):
+        return self._fh.readinto(buffer)
+
+    def _guard(self, fn, *args):
+        if self.failure is None:
+            try:
+                return fn(*args)
+            except OSError as exc:
+                self.failure = exc
+        return None
+
+    def write(self, data):
+        self._guard(self._fh.write, data)
+        return len(data)
+
+    def truncate(self, size=None):
+        self._guard(self._fh.truncate, size)
+        return self._fh.tell() if size is None else size
+
+    def flush(self):
+        self._guard(self._fh.flush)
+
+    def close(self):
+        if not self.closed:
+            super().close()  # flushes first
+            self._fh.close()

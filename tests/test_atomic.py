@@ -72,3 +72,44 @@ def test_only_temporaries_of_dead_writers_are_removed(tmp_path):
 def test_missing_folder_is_the_given_error(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         PendingOutput(tmp_path / "none" / "out.txt", error=ValueError)
+
+
+FULL_DISK = r'''
+import resource, signal, sys
+import numpy as np
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+kind, path = sys.argv[1], sys.argv[2]
+if kind == "weights":
+    from hybridstereo.learned import ActiveEventNet, save_weights
+    net = ActiveEventNet(max_disp=48)
+resource.setrlimit(resource.RLIMIT_FSIZE, (50_000, 50_000))  # files cannot grow beyond: EFBIG, like a full disk
+try:
+    if kind == "rectify_map":
+        from hybridstereo.geometry import write_rectify_map_h5
+        write_rectify_map_h5(path, np.zeros((260, 346, 2), np.float32))
+    elif kind == "calibration":
+        from hybridstereo.geometry import StereoCalibration
+        calib = StereoCalibration.ideal(346, 260, focal_px=340.0, baseline_m=0.06)
+        open(path, "w").write("old\n")
+        resource.setrlimit(resource.RLIMIT_FSIZE, (100, 100))
+        calib.to_yaml(path)
+    else:
+        save_weights(net, path)
+except OSError as exc:
+    print("OSError:", exc)
+'''
+
+
+@pytest.mark.parametrize("kind", ["rectify_map", "calibration", "weights"])
+def test_other_writers_survive_a_full_disk(tmp_path, kind):
+    script = tmp_path / "full.py"
+    script.write_text(FULL_DISK)
+    folder = tmp_path / "out"
+    folder.mkdir()
+    target = folder / "file"
+    out = subprocess.run([sys.executable, str(script), kind, str(target)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]  # no SIGSEGV from HDF5
+    assert "OSError:" in out.stdout and ("no space left" in out.stdout or "File too large" in out.stdout)
+    assert [p.name for p in folder.iterdir()] == ([target.name] if kind == "calibration" else [])
+    if kind == "calibration":
+        assert target.read_text() == "old\n"  # the previous file is kept whole

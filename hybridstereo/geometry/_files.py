@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_output
 from ._calibration import StereoCalibration, canonical_distortion_model, q_from_projections
 from ._errors import CalibrationError
 
@@ -105,7 +106,9 @@ def write_cam_to_cam(calib: StereoCalibration, path) -> None:
     header = ("# hybridstereo StereoCalibration, DSEC cam_to_cam.yaml layout.\n"
               "# cam0 = left (reference), cam1 = right; X_cam1 = T_10 X_cam0 (metres);\n"
               "# camRect*/R_rect*/cams_01: rectification (OpenCV P1/P2, R1/R2, Q).\n")
-    Path(path).write_text(header + yaml.safe_dump(doc, default_flow_style=None, sort_keys=True))
+    text = header + yaml.safe_dump(doc, default_flow_style=None, sort_keys=True)
+    with atomic_output(path, overwrite=True) as tmp:  # replaced whole, never left half-written
+        tmp.write_text(text)
 
 
 def read_cam_to_cam(path, *, left: str = "cam0", right: str = "cam1") -> StereoCalibration:

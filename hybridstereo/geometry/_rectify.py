@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import GuardedFile, atomic_output
 from .._errors import ShapeError
 from ..events import EVENT_DTYPE, EventStream
 from ._calibration import StereoCalibration
@@ -211,8 +212,13 @@ def write_rectify_map_h5(path, rectify_map) -> None:
     import h5py
 
     m = _check_map(rectify_map)
-    with h5py.File(Path(path), "w") as f:
-        f.create_dataset("rectify_map", data=m.astype(np.float32))
+    with atomic_output(path, overwrite=True) as tmp:  # replaced whole; a full disk is an OSError, not a crash
+        raw = GuardedFile(tmp)
+        with h5py.File(raw, "w") as f:
+            f.create_dataset("rectify_map", data=m.astype(np.float32))
+        raw.close()
+        if raw.failure is not None:
+            raise raw.failure
 
 
 def read_rectify_map_h5(path) -> np.ndarray:

@@ -15,13 +15,12 @@ optional ``/davis/<camera>/image_raw`` ``[K, H, W]`` uint8 with ``image_raw_ts``
 
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 
 import numpy as np
 
-from .._atomic import PendingOutput
+from .._atomic import GuardedFile, PendingOutput
 from ..events import EVENT_DTYPE, EventStream
 from ._errors import RecordingError, StorageError, where
 from ._recording import (CameraSource, Recording, check_sensor_size, check_time_base, resolve_sensor_size,
@@ -495,63 +494,6 @@ class _MvsecRecording(Recording):
             self._file.close()
 
 
-class _GuardedFile(io.RawIOBase):
-    """An unbuffered file for HDF5's ``fileobj`` driver that records its first write failure.
-
-    HDF5 cannot close a file after a failed write (a full disk): it retries the flush and the
-    process dies (SIGSEGV/SIGBUS). Here the first OSError is kept in :attr:`failure` and later
-    writes are dropped, so HDF5 closes normally and the writer can report the error and
-    delete the file.
-    """
-
-    def __init__(self, path):
-        super().__init__()
-        self._fh = open(path, "w+b", buffering=0)
-        self.failure: OSError | None = None
-
-    def readable(self):
-        return True
-
-    def writable(self):
-        return True
-
-    def seekable(self):
-        return True
-
-    def seek(self, pos, whence=0):
-        return self._fh.seek(pos, whence)
-
-    def tell(self):
-        return self._fh.tell()
-
-    def readinto(self, buffer):
-        return self._fh.readinto(buffer)
-
-    def _guard(self, fn, *args):
-        if self.failure is None:
-            try:
-                return fn(*args)
-            except OSError as exc:
-                self.failure = exc
-        return None
-
-    def write(self, data):
-        self._guard(self._fh.write, data)
-        return len(data)
-
-    def truncate(self, size=None):
-        self._guard(self._fh.truncate, size)
-        return self._fh.tell() if size is None else size
-
-    def flush(self):
-        self._guard(self._fh.flush)
-
-    def close(self):
-        if not self.closed:
-            super().close()  # flushes first
-            self._fh.close()
-
-
 class H5EventWriter:
     """Write one camera's events to a DSEC-layout HDF5 file in time-ordered chunks.
 
@@ -597,7 +539,7 @@ class H5EventWriter:
         self._last_t = None
         h5py = _h5py()
         try:
-            self._raw = _GuardedFile(self._out.tmp)
+            self._raw = GuardedFile(self._out.tmp)
         except OSError as exc:
             raise self._out.failed(exc) from exc
         try:

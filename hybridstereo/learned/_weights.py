@@ -12,6 +12,7 @@ from pathlib import Path
 
 import torch
 
+from .._atomic import atomic_output
 from ._errors import MissingWeightsError, WeightsError
 from ._fusion import ActiveEventNetPlusFusion, ActiveEventNetPlusFusionSettings
 from ._models import ActiveEventNet, ActiveEventNetPlus
@@ -32,6 +33,7 @@ def shipped_weights_path(model: str) -> Path:
 
 def save_weights(model: torch.nn.Module, path, *, metadata: dict[str, str] | None = None) -> Path:
     """Write ``model``'s state dict and settings to a safetensors file; returns the path."""
+    from safetensors import SafetensorError
     from safetensors.torch import save_file
 
     if type(model) not in _CLASS_TO_NAME:
@@ -42,7 +44,11 @@ def save_weights(model: torch.nn.Module, path, *, metadata: dict[str, str] | Non
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
-    save_file(state, str(path), metadata=meta)
+    try:
+        with atomic_output(path, overwrite=True) as tmp:  # an interrupted save never leaves a truncated file
+            save_file(state, str(tmp), metadata=meta)
+    except SafetensorError as exc:  # safetensors reports I/O failures (a full disk) as its own error
+        raise OSError(f"{path}: cannot write the weights ({exc}); nothing was written") from exc
     return path
 
 
