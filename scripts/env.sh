@@ -20,6 +20,9 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "[setup] installing $torch_spec and hybridstereo[dev] into $venv"
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "$torch_spec"
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -e "$repo[dev]"
+  # compile the main job's Numba kernels now (cached on disk): the first demo / simulate then starts warm
+  OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-PASSIVE}" MPLBACKEND=Agg "$venv/bin/python" -m hybridstereo._warmup 2>/dev/null \
+    || echo "[setup] warm-up failed (kernels will compile on first use)"
   echo "$want" > "$stamp"
 fi
 export PATH="$venv/bin:$PATH"
