@@ -109,3 +109,24 @@ def test_convert_overwrite_flag(files, tmp_path, capsys):
     assert main(["convert", str(files / "rec.npz"), str(out), "--quiet"]) == 0
     assert main(["convert", str(files / "rec.npz"), str(out), "--quiet"]) == 2
     assert main(["convert", str(files / "rec.npz"), str(out), "--quiet", "--overwrite"]) == 0
+
+
+def test_full_disk_is_exit_1_with_one_line(files, tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import resource, signal, sys\n"
+            "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (4000, 4000))\n"
+            "from hybridstereo.cli import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    for target in ("o.h5", "o.txt", "seq"):
+        result = subprocess.run([sys.executable, "-c", code, "convert", str(files / "rec.npz"), str(out_dir / target),
+                                 "--quiet", "--no-compression"] + (["--left", "events"] if target == "seq" else []),
+                                capture_output=True, text=True, timeout=120)
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 1 and len(lines) == 1, result.stderr[-2000:]
+        assert lines[0].startswith("hybridstereo convert: ") and "no space left" in lines[0]
+        assert list(out_dir.iterdir()) == []
