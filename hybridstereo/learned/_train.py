@@ -47,7 +47,7 @@ from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._predict import pad_for_network
 from ._samples import StepBatches, curriculum_validation_set
 from ._schedule import SCHEDULES, WeightAverage, learning_rate, recalibrate_batchnorm
-from ._weights import load_weights, save_weights
+from ._weights import save_weights, transfer_weights
 
 TRAINABLE = ("activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion")
 CHECKPOINT = "checkpoint.pt"
@@ -421,9 +421,11 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     progress : bool or None
         tqdm bar (None: only on a terminal).
     init_weights : path, optional
-        Fine-tuning: a weights file (:func:`~hybridstereo.learned.save_weights`) of the same model and
-        settings that a *new* run starts from (fresh optimiser, step 0). Ignored when ``out_dir`` holds a
-        checkpoint (the checkpoint is resumed); its path is recorded in ``out_dir/init_weights.txt``.
+        Fine-tuning: a weights file (:func:`~hybridstereo.learned.save_weights`) a *new* run starts from
+        (fresh optimiser, step 0): every tensor whose name and shape match is copied (so ActiveEventNet+
+        starts from ActiveEventNet's weights with only its temporal cell new). Ignored when ``out_dir``
+        holds a checkpoint (the checkpoint is resumed); the path and the tensors left at their
+        initialisation are recorded in ``out_dir/init_weights.txt``.
     """
     from tqdm import tqdm
 
@@ -463,11 +465,13 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
         torch.set_rng_state(ckpt["torch_rng"])
         step, best, cpu_s = int(ckpt["step"]), float(ckpt["best_val_epe"]), float(ckpt.get("cpu_s", 0.0))
     elif init_weights is not None:
-        load_weights(init_weights, model)
+        left_out = transfer_weights(init_weights, model)
         if average is not None:
             average = WeightAverage(model, settings.ema_decay)
         if rank == 0:
-            (out / "init_weights.txt").write_text(f"{Path(init_weights).resolve()}\n")
+            (out / "init_weights.txt").write_text(f"{Path(init_weights).resolve()}\n"
+                                                  f"left at their initialisation: {len(left_out)} tensors "
+                                                  f"{left_out[:20]}\n")
     if rank == 0:
         (out / "settings.json").write_text(settings.to_json())
     # the fusion leaves a branch unused (events-only or frames-only modality; a batch with no fresh frame)

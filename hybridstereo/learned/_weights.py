@@ -109,3 +109,18 @@ def load_weights(path, model: torch.nn.Module | None = None) -> torch.nn.Module:
                            f"{meta['settings']}, model settings {json.dumps(asdict(model.settings))}")
     model.load_state_dict(tensors)
     return model
+
+
+def transfer_weights(path, model: torch.nn.Module) -> list[str]:
+    """Copy into ``model`` every tensor of a weights file whose name and shape match; returns the names left
+    as they were (e.g. ActiveEventNet+ started from ActiveEventNet: all but the temporal cell transfer).
+
+    Raises :class:`WeightsError` when nothing matches (a file of an unrelated network).
+    """
+    tensors, meta = read_weights(path)
+    state = model.state_dict()
+    shared = {k: v for k, v in tensors.items() if k in state and state[k].shape == v.shape}
+    if not shared:
+        raise WeightsError(f"{path}: no tensor of its {meta['model']} weights matches {type(model).__name__}")
+    model.load_state_dict({**state, **shared})
+    return sorted(set(state) - set(shared))

@@ -317,3 +317,23 @@ def test_time_surface_cache_decays_over_a_third_of_the_bin(dataset, tmp_path):
     t = split.samples[0]["t_us"]
     expected = time_surface(seq.events("left"), tau_us=PERIOD_US / 3, times_us=[t], window_us=PERIOD_US)
     assert torch.allclose(split.sample(0)[0], torch.from_numpy(expected.astype(np.float16).astype(np.float32)))
+
+
+def test_plus_starts_from_activeeventnet_weights(dataset, tmp_path):
+    from hybridstereo.learned import ActiveEventNet, ActiveEventNetPlus, WeightsError, save_weights
+    from hybridstereo.learned._weights import transfer_weights
+
+    torch.manual_seed(0)
+    single = ActiveEventNet(max_disp=16)
+    save_weights(single, tmp_path / "aen.safetensors")
+    plus = ActiveEventNetPlus(max_disp=16, num_bins=2)
+    left_out = transfer_weights(tmp_path / "aen.safetensors", plus)
+    assert left_out and all(k.startswith("temporal.") for k in left_out)
+    for k, v in single.state_dict().items():
+        assert torch.equal(plus.state_dict()[k], v), k
+    with pytest.raises(WeightsError, match="no tensor"):
+        transfer_weights(tmp_path / "aen.safetensors", torch.nn.Linear(2, 2))
+    train(tiny(model="activeeventnet_plus", num_bins=2, epochs=1), dataset, tmp_path / "run",
+          cache_dir=tmp_path / "cache", budget_steps=1, progress=False, init_weights=tmp_path / "aen.safetensors")
+    note = (tmp_path / "run" / "init_weights.txt").read_text()
+    assert "aen.safetensors" in note and "temporal." in note
