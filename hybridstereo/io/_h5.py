@@ -348,6 +348,7 @@ class MvsecSource(CameraSource):
             )
         if d.dtype.kind not in "fiu":
             raise RecordingError(f"{where(path)}/davis/{name}/events has dtype {d.dtype}, expected numbers")
+        check_declared_size(d, path)
         self._ds = d
         t_s = self._read(d, (slice(None), 2)).astype(np.float64)
         if not np.isfinite(t_s).all():
@@ -370,6 +371,8 @@ class MvsecSource(CameraSource):
                     f"{where(path)}/davis/{name}/image_raw must be [K, H, W] with K = len(image_raw_ts), "
                     f"found {img.shape} and {group['image_raw_ts'].shape}"
                 )
+            for k in ("image_raw", "image_raw_ts"):
+                check_declared_size(group[k], path)
             stored = (int(img.shape[2]), int(img.shape[1]))
             self._images = (img, group["image_raw_ts"])
         self.width, self.height = resolve_sensor_size(path, stored, sensor_size, self._guess_size,

@@ -188,3 +188,13 @@ def test_paper_sample_files_follow_the_overwrite_rule(tmp_path):
         write_paper_sample(tmp_path, "0", SMALL, SMALL)
     write_paper_sample(tmp_path, "0", SMALL, SMALL, overwrite=True)
     assert not [p for p in tmp_path.rglob("*") if ".partial-" in p.name]
+
+
+def test_mvsec_events_larger_than_their_stored_bytes(tmp_path):
+    path = tmp_path / "m.hdf5"
+    with h5py.File(path, "w") as f:
+        d = f.create_dataset("davis/left/events", shape=(10**9, 4), dtype=np.float64, chunks=(1024, 4),
+                             compression="gzip")
+        d[:3] = [[1, 1, 0.1, 1], [2, 2, 0.2, -1], [3, 3, 0.3, 1]]
+    with pytest.raises(RecordingError, match="/davis/left/events declares shape \\(1000000000, 4\\)"):
+        open(path)
