@@ -125,7 +125,8 @@ def _view_tables(groups: dict, methods: list[str], reference: str | None, label:
         dense, background = groups[m]["views"]["dense"], groups[m]["views"]["dense_background"]
         filled = groups[m]["density"] < 1.0 and m != FLOOR
         rows.append([m + (" (filled)" if filled else ""), *_errors(dense, ("epe", "rmse", "d1", "bad3")),
-                     _errors(background, ("epe",))[0] if filled else "=", _verdict(groups[m], floor)])
+                     _errors(background, ("epe",))[0] if filled else "=",
+                     "–" if m == FLOOR else _verdict(groups[m], floor)])
     lines += _table(f"{label}: dense", ["method", "EPE", "RMSE", "D1-all", ">3px", "EPE, row-background fill",
                                         "floor EPE / EPE"], rows,
                     note="Semi-dense maps filled with the nearest answer in 2-D (and, second EPE, each row's "
