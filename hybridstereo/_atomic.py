@@ -20,6 +20,9 @@ import uuid
 from pathlib import Path
 
 PARTIAL_MARK = ".partial-"
+#: Marks the previous folder of a target while a folder is swapped in by two renames (no renameat2).
+REPLACED_MARK = ".replaced-"
+_RENAME_NOREPLACE, _RENAME_EXCHANGE = 1, 2
 #: errno values that mean "the device is full" (EFBIG: the file-size limit, e.g. ``ulimit -f``).
 _FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
@@ -48,16 +51,47 @@ def _remove(path: Path) -> None:
             path.unlink()
 
 
+def _dead(name: str, prefix: str) -> bool:
+    pid = name[len(prefix):].split("-", 1)[0]
+    return not pid.isdigit() or (int(pid) != os.getpid() and not _alive(int(pid)))
+
+
 def remove_stale_partials(target) -> list[Path]:
-    """Delete the temporary files/folders of ``target`` left by writers that no longer run; returns them."""
+    """Delete the temporary files/folders of ``target`` left by writers that no longer run; returns them.
+
+    A previous folder set aside by a writer killed in the middle of a two-rename swap is moved
+    back when the target is missing.
+    """
     target = Path(target)
     removed = []
-    for p in target.parent.glob(f".{glob.escape(target.name)}{PARTIAL_MARK}*"):
-        pid = p.name[len(target.name) + 1 + len(PARTIAL_MARK):].split("-", 1)[0]
-        if not pid.isdigit() or (int(pid) != os.getpid() and not _alive(int(pid))):
+    for mark in (REPLACED_MARK, PARTIAL_MARK):
+        prefix = f".{target.name}{mark}"
+        for p in target.parent.glob(f"{glob.escape(prefix)}*"):
+            if not _dead(p.name, prefix):
+                continue
+            if mark == REPLACED_MARK and not os.path.lexists(target):
+                os.rename(p, target)
+                continue
             _remove(p)
             removed.append(p)
     return removed
+
+
+def _rename2(src: Path, dst: Path, flags: int) -> bool:
+    """Linux ``renameat2`` (atomic exchange / no-replace rename); False where the system lacks it."""
+    import ctypes
+
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):
+        return False
+    at_fdcwd = -100
+    if fn(at_fdcwd, os.fsencode(src), at_fdcwd, os.fsencode(dst), flags) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL):  # an old kernel or a file system without it
+        return False
+    raise OSError(err, os.strerror(err), str(dst))
 
 
 def check_target(target, overwrite: bool, error: type[Exception]) -> Path:
@@ -76,17 +110,26 @@ def publish(tmp: Path, target: Path, *, overwrite: bool, error: type[Exception])
     """
     if overwrite:
         if tmp.is_dir() and target.is_dir() and not target.is_symlink():
-            trash = partial_path(target)  # a non-empty folder cannot be renamed onto: swap it out first
-            os.rename(target, trash)
+            # a non-empty folder cannot be renamed onto: exchange the two atomically, else set the old aside
+            if _rename2(tmp, target, _RENAME_EXCHANGE):
+                shutil.rmtree(tmp, ignore_errors=True)
+                return
+            old = target.with_name(f".{target.name}{REPLACED_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}")
+            os.rename(target, old)  # killed right here: the next writer moves the old folder back
             os.rename(tmp, target)
-            shutil.rmtree(trash, ignore_errors=True)
+            shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, target)
         return
     if tmp.is_dir():
-        if os.path.lexists(target):
+        try:
+            done = _rename2(tmp, target, _RENAME_NOREPLACE)
+        except FileExistsError:
+            done = None
+        if done is None or (not done and os.path.lexists(target)):
             raise error(f"{target}: appeared while writing; not replaced (pass overwrite=True to replace it)")
-        os.rename(tmp, target)
+        if not done:
+            os.rename(tmp, target)
         return
     try:
         os.link(tmp, target)

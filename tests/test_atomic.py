@@ -113,3 +113,26 @@ def test_other_writers_survive_a_full_disk(tmp_path, kind):
     assert [p.name for p in folder.iterdir()] == ([target.name] if kind == "calibration" else [])
     if kind == "calibration":
         assert target.read_text() == "old\n"  # the previous file is kept whole
+
+
+def test_folder_swap_killed_half_way_is_undone_by_the_next_writer(tmp_path):
+    target = tmp_path / "seq"
+    target.mkdir()
+    (target / "a").write_text("old")
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    target.rename(tmp_path / f".seq.replaced-{int(dead.stdout)}-0000abcd")  # the old folder, set aside
+    remove_stale_partials(target)
+    assert (target / "a").read_text() == "old"
+    with atomic_output(target, overwrite=True) as tmp:  # the swap itself (renameat2 exchange where available)
+        tmp.mkdir()
+        (tmp / "b").write_text("new")
+    assert sorted(p.name for p in target.iterdir()) == ["b"] and sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
+
+
+def test_new_folder_never_replaces_one_that_appeared(tmp_path):
+    target = tmp_path / "seq"
+    with pytest.raises(FileExistsError, match="appeared while writing"):
+        with atomic_output(target, error=FileExistsError) as tmp:
+            tmp.mkdir()
+            target.mkdir()  # another writer was faster (an empty folder: a plain rename would replace it)
+    assert list(target.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
