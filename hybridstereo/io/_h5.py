@@ -208,6 +208,7 @@ class DsecH5Source(CameraSource):
                     f"{where(path)}/ms_to_idx declares {d.shape[0]} entries but the last event (t = {self._t_last} µs) "
                     f"needs at most {most}; the index is corrupted"
                 )
+            check_declared_size(d, path)
             ms = self._read(d, slice(None)).astype(np.int64)
             bad = np.flatnonzero((ms < 0) | (ms > n))
             if bad.size:
