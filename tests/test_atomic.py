@@ -136,3 +136,15 @@ def test_new_folder_never_replaces_one_that_appeared(tmp_path):
             tmp.mkdir()
             target.mkdir()  # another writer was faster (an empty folder: a plain rename would replace it)
     assert list(target.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
+
+
+def test_png_figures_are_replaced_whole(tmp_path):
+    import numpy as np
+
+    from hybridstereo.viz import save_png
+
+    path = save_png(tmp_path / "f.png", np.zeros((4, 5, 3), np.uint8))
+    save_png(path, np.full((6, 7), 255, np.uint8))
+    with pytest.raises(OSError, match="could not write PNG"):
+        save_png(tmp_path / "g.unknown", np.zeros((4, 5), np.uint8))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png"]

@@ -195,14 +195,25 @@ def _as_rgb(name: str, image) -> np.ndarray:
 
 
 def save_png(path, image) -> Path:
-    """Write an RGB (or grey) uint8 image as PNG; parent folders are created. Returns the path."""
+    """Write an RGB (or grey) uint8 image as PNG; parent folders are created. Returns the path.
+
+    The file is written under a temporary name and renamed into place (an existing one is
+    replaced whole).
+    """
     import cv2
+
+    from .._atomic import atomic_output
 
     img = _as_rgb("image", image)
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(p), np.ascontiguousarray(img[..., ::-1])):
-        raise OSError(f"{p}: could not write PNG (check the extension and permissions)")
+    with atomic_output(p, overwrite=True, suffix=p.suffix) as tmp:
+        try:
+            written = cv2.imwrite(str(tmp), np.ascontiguousarray(img[..., ::-1]))
+        except cv2.error:  # e.g. an extension OpenCV has no encoder for
+            written = False
+        if not written:
+            raise OSError(f"{p}: could not write PNG (check the extension, the free space and permissions)")
     return p
 
 
