@@ -181,3 +181,26 @@ def test_convert_refuses_an_existing_output_unless_overwrite(tmp_path, make_stre
     assert len(_read(tmp_path / "b.npz")) == 200
     convert(tmp_path / "a.npz", tmp_path / "b.npz", overwrite=True)
     assert len(_read(tmp_path / "b.npz")) == 300
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".txt", ".aedat4"])
+def test_two_converts_racing_for_one_output_exactly_one_wins(tmp_path, suffix):
+    from hybridstereo.io.text import write_npz
+
+    sources = []
+    for k in range(2):
+        sources.append(tmp_path / f"in{k}.npz")
+        write_npz(sources[-1], {"events": _stream(k, 60_000 + k)})
+    target = tmp_path / f"out{suffix}"
+    cmd = [sys.executable, "-m", "hybridstereo", "convert"]
+    procs = [subprocess.Popen(cmd + [str(src), str(target), "--quiet"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True) for src in sources]
+    results = [(p.wait(timeout=120), p.stderr.read()) for p in procs]
+    for p in procs:
+        p.stderr.close()
+    assert sorted(code for code, _ in results) == [0, 2], results
+    loser = next(err for code, err in results if code == 2)
+    assert "already exists" in loser or "appeared while writing" in loser
+    winner = results.index(next(r for r in results if r[0] == 0))
+    assert _read(target).equals(_stream(winner, 60_000 + winner))
+    assert _partials(tmp_path) == []
