@@ -36,6 +36,9 @@ COMPRESSIONS = (None, "blosc", "zstd", "gzip", "lzf")
 #: zeros, so they and any unknown filter get 2^16.
 _FILTER_RATIO = {1: 1032, 32000: 128}
 _DEFAULT_FILTER_RATIO = 1 << 16
+#: Declared sizes up to this many bytes pass unchecked: reading them is harmless even when HDF5 fills
+#: unwritten chunks with the fill value (which a writer may rely on).
+_UNCHECKED_BYTES = 1 << 26
 
 
 def _h5py():
@@ -99,8 +102,8 @@ def check_declared_size(dataset, path) -> None:
     """Raise :class:`RecordingError` when ``dataset`` declares more bytes than the file can hold.
 
     The bound is the bytes stored for the dataset (at most the file size) times the
-    largest expansion ratio of its filters (1 without filters), so a damaged shape
-    cannot make a reader allocate gigabytes from a small file.
+    largest expansion ratio of its filters (1 without filters), or 64 MiB when that is more,
+    so a damaged shape cannot make a reader allocate gigabytes from a small file.
     """
     declared = int(np.prod(dataset.shape, dtype=object)) * dataset.dtype.itemsize
     stored = min(int(dataset.id.get_storage_size()), os.path.getsize(path))
@@ -108,7 +111,7 @@ def check_declared_size(dataset, path) -> None:
     ratio = 1
     for k in range(plist.get_nfilters()):
         ratio *= _FILTER_RATIO.get(plist.get_filter(k)[0], _DEFAULT_FILTER_RATIO)
-    if declared > stored * ratio:
+    if declared > max(stored * ratio, _UNCHECKED_BYTES):
         raise RecordingError(
             f"{where(path)}{dataset.name} declares shape {dataset.shape} ({declared} bytes) but the file stores "
             f"{stored} bytes for it (at most {stored * ratio} bytes decompressed); the file is truncated or corrupted"
