@@ -27,6 +27,7 @@ from .._atomic import atomic_output, check_target
 from .._errors import EventFormatError, ShapeError
 from ..events import EventStream
 from ._errors import RecordingError, StorageError, where
+from ._text import check_declared_sizes
 
 NETWORK_SIZE = (352, 272)  #: (width, height) the real data is padded to
 
@@ -157,8 +158,12 @@ def read_paper_events(path, variant="real", *, allow_pickle: bool = False) -> Ev
     v = _variant(variant)
     path = Path(path)
     try:
-        arr = np.load(path, allow_pickle=allow_pickle)
-    except (ValueError, OSError, EOFError) as exc:
+        with open(path, "rb") as fh:
+            check_declared_sizes(fh, path)
+            arr = np.load(fh, allow_pickle=allow_pickle)
+    except RecordingError:
+        raise
+    except (ValueError, OSError, EOFError, SyntaxError) as exc:
         hint = " (object arrays need allow_pickle=True; only for files you trust)" if "pickle" in str(exc) else ""
         raise RecordingError(f"{where(path)}cannot load the event array{hint}: {exc}") from None
     if arr.dtype == object:
@@ -182,8 +187,12 @@ def read_paper_disparity(path, variant="real") -> np.ndarray:
     """A depth ``.npy`` converted to float32 disparity (NaN invalid), shape (H, W)."""
     path = Path(path)
     try:
-        depth = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
+        with open(path, "rb") as fh:
+            check_declared_sizes(fh, path)
+            depth = np.load(fh, allow_pickle=False)
+    except RecordingError:
+        raise
+    except (ValueError, OSError, EOFError, SyntaxError) as exc:
         raise RecordingError(f"{where(path)}cannot load the depth array: {exc}") from None
     if depth.dtype.kind not in "iuf" or depth.ndim != 2:
         raise RecordingError(f"{where(path)}depth must be a numeric [H, W] array, found {depth.dtype} {depth.shape}")

@@ -295,6 +295,8 @@ def _check_npy_header(fh, available: int, path, name: str) -> None:
     # a 3.0 header differs from 2.0 only in its text encoding, which does not change shape or itemsize
     reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
     shape, _, dtype = reader(fh)
+    if dtype.hasobject:
+        return  # a pickle of any size (loading it needs allow_pickle=True, refused unless asked for)
     declared = int(np.prod(shape, dtype=object)) * dtype.itemsize
     if declared > available - fh.tell():
         raise RecordingError(
@@ -303,8 +305,16 @@ def _check_npy_header(fh, available: int, path, name: str) -> None:
         )
 
 
+def check_declared_sizes(fh, path) -> None:
+    """Check the declared array sizes of a ``.npy``/``.npz`` (binary file ``fh``) against its stored bytes,
+    before numpy allocates them; ``fh`` is left at its start."""
+    try:
+        _check_declared_sizes(fh, path)
+    finally:
+        fh.seek(0)
+
+
 def _check_declared_sizes(fh, path) -> None:
-    """Check the declared array sizes of a ``.npy``/``.npz`` against its stored bytes, before numpy allocates."""
     head = fh.read(6)
     fh.seek(0)
     if head == b"\x93NUMPY":
@@ -346,8 +356,7 @@ def read_npy_recording(path, *, sensor_size=None, t_unit: str | None = None, col
     # numpy leaks its own file handle when a damaged zip fails to open, so we own the handle
     try:
         with open(path, "rb") as fh:
-            _check_declared_sizes(fh, path)
-            fh.seek(0)
+            check_declared_sizes(fh, path)
             loaded = np.load(fh, allow_pickle=False)
             if isinstance(loaded, np.lib.npyio.NpzFile):
                 with loaded as z:

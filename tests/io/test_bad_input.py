@@ -198,3 +198,16 @@ def test_mvsec_events_larger_than_their_stored_bytes(tmp_path):
         d[:3] = [[1, 1, 0.1, 1], [2, 2, 0.2, -1], [3, 3, 0.3, 1]]
     with pytest.raises(RecordingError, match="/davis/left/events declares shape \\(1000000000, 4\\)"):
         open(path)
+
+
+def test_paper_npy_claiming_more_than_stored(tmp_path):
+    from hybridstereo.io.paper import read_paper_disparity, read_paper_events
+
+    path = _npy_claiming(tmp_path / "e.npy", 2**40)
+    with pytest.raises(RecordingError, match="e.npy: declares an array of shape"):
+        read_paper_events(path)
+    np.save(tmp_path / "d.npy", np.ones((10, 10), np.float32))
+    data = (tmp_path / "d.npy").read_bytes().replace(b"(10, 10)", b"(10**9, 10)".replace(b"10**9", b"1000000000"))
+    (tmp_path / "d.npy").write_bytes(data)
+    with pytest.raises(RecordingError, match="d.npy: declares an array of shape \\(1000000000, 10\\)"):
+        read_paper_disparity(tmp_path / "d.npy")
