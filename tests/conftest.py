@@ -12,6 +12,17 @@ requires_bf16 = pytest.mark.skipif(not cpu_info().bf16_convolutions,
                                    reason=f"no bf16 convolutions: {cpu_info().missing_bf16_features()}")
 
 
+#: Child-process code printing its own peak memory in KiB: VmHWM is per address space, so unlike
+#: ru_maxrss it does not inherit the high-water mark of the (large) pytest process that spawned it.
+PEAK_KIB = ("def _peak():\n"
+            "    try:\n"
+            "        return next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM:'))\n"
+            "    except (OSError, StopIteration):\n"
+            "        import resource\n"
+            "        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "print(_peak())\n")
+
+
 @pytest.fixture(scope="session")
 def slanted_pair():
     """(left, right, gt): blinking dots on a slanted plane, d ≈ 12–22 px, 50 ms."""

@@ -14,6 +14,8 @@ from hybridstereo import EventStream
 from hybridstereo.io import RecordingError, open
 from hybridstereo.io.dataset import SequenceWriter, open_sequence
 
+from ..conftest import PEAK_KIB
+
 SMALL = EventStream.from_arrays(x=[1, 2, 3], y=[1, 2, 3], t=[0, 5, 9], p=[0, 1, 1], width=10, height=10)
 
 
@@ -151,9 +153,9 @@ def test_uint64_times_never_wrap(tmp_path):
 def test_claimed_sizes_do_not_allocate(tmp_path):
     """Opening the hostile files above stays far below 1 GB peak memory (each in a fresh process)."""
     files = [_npy_claiming(tmp_path / "a.npy", 2**40), h5_events(tmp_path / "b.h5", np.arange(200), ms_to_idx=2**40)]
-    code = ("import resource, sys, hybridstereo.io as io\n"
+    code = ("import sys, hybridstereo.io as io\n"
             "try:\n    io.open(sys.argv[1])\nexcept io.RecordingError:\n    pass\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            + PEAK_KIB)
     for f in files:
         out = subprocess.run([sys.executable, "-c", code, str(f)], capture_output=True, text=True, timeout=60)
         assert out.returncode == 0, out.stderr

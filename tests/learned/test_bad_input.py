@@ -11,6 +11,7 @@ from hybridstereo import EventStream, ShapeError
 from hybridstereo.learned import ActiveEventNet, ModelSettingsError, WeightsError, load_weights, predict
 from hybridstereo.learned._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
 
+from ..conftest import PEAK_KIB
 from .conftest import small_pair
 
 
@@ -73,9 +74,9 @@ def test_absurd_settings_in_a_weights_file_fail_before_building(tmp_path):
     path = tmp_path / "w.safetensors"
     save_file({"w": torch.zeros(2)}, str(path), metadata={
         "format": "hybridstereo", "model": "activeeventnet", "settings": json.dumps({"max_disp": 4_000_000})})
-    code = ("import resource, sys\nfrom hybridstereo.learned import WeightsError, load_weights\n"
+    code = ("import sys\nfrom hybridstereo.learned import WeightsError, load_weights\n"
             "try:\n    load_weights(sys.argv[1])\nexcept WeightsError as exc:\n    print('WeightsError', exc)\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            + PEAK_KIB)
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "WeightsError" in out.stdout and "max_disp must be at most 1024" in out.stdout
