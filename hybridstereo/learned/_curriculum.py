@@ -1,9 +1,13 @@
 """Curriculum data: random-dot / stroke-textured piecewise-planar scenes rendered straight to event images.
 
 A cheap, unlimited source of stereo pairs whose only cue is matching: the first training stage
-(issue: "force matching first"). Each sample is a scene of slanted planes (a background and up to
-six rectangles or ellipses in front of it; where surfaces overlap the nearest, i.e. the largest
-disparity, is seen), textured with projector-like dots (mostly single pixels, some blobs) and a few
+(issue: "force matching first"). Each sample is a scene of slanted planes (a far background and
+``min_objects``–``max_objects`` rectangles or ellipses in front of it; where surfaces overlap the
+nearest, i.e. the largest disparity, is seen). Every scene spans a wide range of disparities on
+purpose: the networks aggregate with BatchNorm over disparity channels, and with a batch of 4 scenes
+that are each nearly one disparity the batch statistics couple the samples so strongly that the
+aggregation could not learn even from a perfect one-hot cost volume (measured: loss 4–8 px after 300
+steps with one disparity per sample, 1.2 px falling with one per 4×8 block), textured with projector-like dots (mostly single pixels, some blobs) and a few
 edge strokes. Both views sample one texture: the left view at its pixel centres, the right view at
 ``x = x_r + d_R(x_r)`` with ``d_R`` the right view's visible disparity (a z-buffer splat of the left
 surfaces at 1/4 px), so matches are exact to 1/8 px and occlusions are real; right pixels no left
@@ -25,6 +29,9 @@ from ._errors import ModelSettingsError
 
 #: Horizontal supersampling of the texture and the disparity (1/4 px).
 _SUPER = 4
+#: Version of the scene generator: training checkpoints record it, and a run resumes only under the
+#: same version (2: scenes that span a wide disparity range).
+CURRICULUM_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -39,8 +46,8 @@ class CurriculumSettings:
         Smallest disparity (px).
     dot_density : (float, float)
         Range of the fraction of pixels covered by dots.
-    max_objects : int
-        Foreground planes per scene (0 … max_objects).
+    min_objects, max_objects : int
+        Foreground planes per scene (uniform in that range).
     miss_rate : (float, float)
         Range of the per-bin probability that a texture element does not fire.
     noise_rate : (float, float)
@@ -54,7 +61,8 @@ class CurriculumSettings:
     max_disp: int = 96
     min_disp: float = 1.0
     dot_density: tuple = (0.06, 0.3)
-    max_objects: int = 6
+    min_objects: int = 8
+    max_objects: int = 24
     miss_rate: tuple = (0.0, 0.3)
     noise_rate: tuple = (0.0, 0.03)
     camera_miss_rate: tuple = (0.0, 0.1)
@@ -63,8 +71,10 @@ class CurriculumSettings:
     def __post_init__(self):
         if not (isinstance(self.max_disp, int) and 8 <= self.max_disp <= 1024):
             raise ModelSettingsError(f"max_disp must be an integer in [8, 1024], got {self.max_disp!r}")
-        if not 0 < self.min_disp < 0.85 * self.max_disp:
-            raise ModelSettingsError(f"min_disp must be in (0, 0.85·max_disp), got {self.min_disp!r}")
+        if not 0 < self.min_disp < 0.3 * self.max_disp:
+            raise ModelSettingsError(f"min_disp must be in (0, 0.3·max_disp), got {self.min_disp!r}")
+        if not 0 <= self.min_objects <= self.max_objects:
+            raise ModelSettingsError(f"need 0 <= min_objects <= max_objects, got {self.min_objects}, {self.max_objects}")
 
 
 def _planes(rng, height, width, settings: CurriculumSettings) -> np.ndarray:
@@ -73,15 +83,15 @@ def _planes(rng, height, width, settings: CurriculumSettings) -> np.ndarray:
     ys = np.arange(height, dtype=np.float64)[:, None]
     xs = np.arange(width * _SUPER, dtype=np.float64)[None, :] / _SUPER  # sample k sits at x = k / S (px)
     # log-uniform depth: small disparities (far) as common as large ones (near)
-    base = float(np.exp(rng.uniform(np.log(settings.min_disp), np.log(top * 0.7))))
+    base = float(np.exp(rng.uniform(np.log(settings.min_disp), np.log(top * 0.35))))
     slope_x, slope_y = rng.uniform(-0.04, 0.04, size=2) * min(1.0, base / 8)
     disparity = base + slope_x * (xs - width / 2) + slope_y * (ys - height / 2)
     disparity = np.broadcast_to(disparity, (height, width * _SUPER)).copy()
-    for _ in range(int(rng.integers(0, settings.max_objects + 1))):
+    for _ in range(int(rng.integers(settings.min_objects, settings.max_objects + 1))):
         d0 = float(np.exp(rng.uniform(np.log(max(base, settings.min_disp)), np.log(top))))
         sx, sy = rng.uniform(-0.06, 0.06, size=2) * min(1.0, d0 / 8)
         cy, cx = rng.uniform(0, height), rng.uniform(0, width)
-        hy, hx = rng.uniform(0.05, 0.35) * height, rng.uniform(0.05, 0.35) * width
+        hy, hx = rng.uniform(0.04, 0.25) * height, rng.uniform(0.04, 0.25) * width
         if rng.random() < 0.5:
             inside = (np.abs(ys - cy) < hy) & (np.abs(xs - cx) < hx)
         else:

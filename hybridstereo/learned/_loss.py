@@ -15,3 +15,4 @@ def paper_loss(predictions, gt, *, max_disp: int, weights=(0.5, 0.5, 0.7, 1.0)):
         return zero, [0.0] * len(predictions)
     stage = [F.smooth_l1_loss(p.float()[mask], target) for p in predictions]
     return sum(w * s for w, s in zip(weights, stage)), [float(s.detach()) for s in stage]
+

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from .._cpu import PRECISIONS, UnsupportedPrecisionError, cpu_info, resolve_precision
-from ._curriculum import CurriculumSettings
+from ._curriculum import CURRICULUM_VERSION, CurriculumSettings
 from ._data import CachedSplit, precompute_split
 from ._errors import ModelSettingsError
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion
@@ -449,6 +449,10 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     if ckpt is not None and not _same_run(TrainSettings.from_json(ckpt["settings"]), settings):
         raise ModelSettingsError(f"{ckpt_path}: was trained with other settings ({ckpt['settings']}); "
                                  "use another out_dir or the same settings")
+    if ckpt is not None and settings.curriculum > 0 and ckpt.get("curriculum_version") != CURRICULUM_VERSION:
+        raise ModelSettingsError(f"{ckpt_path}: its curriculum scenes came from generator version "
+                                 f"{ckpt.get('curriculum_version')}, this library makes version {CURRICULUM_VERSION}; "
+                                 "a resumed run would see other data: start a new run (another out_dir)")
     # a resumed run keeps the precision it started with (an "auto" run started on an AMX machine stays
     # bf16, and one that cannot continue here says so)
     started = ckpt.get("precision", TrainSettings.from_json(ckpt["settings"]).precision) if ckpt else "auto"
@@ -521,7 +525,8 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     last_loss = math.nan
 
     def state():
-        return {"step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+        return {"step": step, "curriculum_version": CURRICULUM_VERSION, "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(),
                 "average": average.state_dict() if average is not None else {}, "best_val_epe": best,
                 "cpu_s": time.process_time() - cpu_start}
 

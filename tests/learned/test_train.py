@@ -337,3 +337,15 @@ def test_plus_starts_from_activeeventnet_weights(dataset, tmp_path):
           cache_dir=tmp_path / "cache", budget_steps=1, progress=False, init_weights=tmp_path / "aen.safetensors")
     note = (tmp_path / "run" / "init_weights.txt").read_text()
     assert "aen.safetensors" in note and "temporal." in note
+
+
+def test_curriculum_run_resumes_only_with_the_same_scene_generator(dataset, tmp_path):
+    settings = tiny(curriculum=0.5, epochs=1)
+    first = train(settings, dataset, tmp_path / "run", cache_dir=tmp_path / "cache", budget_steps=1, progress=False)
+    assert first["step"] == 1
+    path = tmp_path / "run" / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=True)
+    ckpt["curriculum_version"] = 1
+    torch.save(ckpt, path)
+    with pytest.raises(ModelSettingsError, match="generator version 1"):
+        train(settings, dataset, tmp_path / "run", cache_dir=tmp_path / "cache", budget_steps=1, progress=False)
