@@ -153,19 +153,24 @@ def unpad(img, shape: tuple[int, int]):
 
 
 # ---------------------------------------------------------------------------------------- files
-def read_paper_events(path, variant="real", *, allow_pickle: bool = False) -> EventStream:
-    """One per-sample event ``.npy`` (fields x, y, p; t = 0 unless a ``t`` field exists)."""
-    v = _variant(variant)
-    path = Path(path)
+def _load_npy(path: Path, what: str, *, allow_pickle: bool) -> np.ndarray:
+    """``np.load`` of one ``.npy`` after checking its declared size; failures as :class:`RecordingError`."""
     try:
         with open(path, "rb") as fh:
             check_declared_sizes(fh, path)
-            arr = np.load(fh, allow_pickle=allow_pickle)
+            return np.load(fh, allow_pickle=allow_pickle)
     except RecordingError:
         raise
     except (ValueError, OSError, EOFError, SyntaxError) as exc:
         hint = " (object arrays need allow_pickle=True; only for files you trust)" if "pickle" in str(exc) else ""
-        raise RecordingError(f"{where(path)}cannot load the event array{hint}: {exc}") from None
+        raise RecordingError(f"{where(path)}cannot load the {what}{hint}: {exc}") from None
+
+
+def read_paper_events(path, variant="real", *, allow_pickle: bool = False) -> EventStream:
+    """One per-sample event ``.npy`` (fields x, y, p; t = 0 unless a ``t`` field exists)."""
+    v = _variant(variant)
+    path = Path(path)
+    arr = _load_npy(path, "event array", allow_pickle=allow_pickle)
     if arr.dtype == object:
         arr = np.asarray(arr.item() if arr.ndim == 0 else arr.tolist())
     if not arr.dtype.names or not {"x", "y", "p"} <= set(arr.dtype.names):
@@ -186,14 +191,7 @@ def read_paper_events(path, variant="real", *, allow_pickle: bool = False) -> Ev
 def read_paper_disparity(path, variant="real") -> np.ndarray:
     """A depth ``.npy`` converted to float32 disparity (NaN invalid), shape (H, W)."""
     path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            check_declared_sizes(fh, path)
-            depth = np.load(fh, allow_pickle=False)
-    except RecordingError:
-        raise
-    except (ValueError, OSError, EOFError, SyntaxError) as exc:
-        raise RecordingError(f"{where(path)}cannot load the depth array: {exc}") from None
+    depth = _load_npy(path, "depth array", allow_pickle=False)
     if depth.dtype.kind not in "iuf" or depth.ndim != 2:
         raise RecordingError(f"{where(path)}depth must be a numeric [H, W] array, found {depth.dtype} {depth.shape}")
     v = _variant(variant)

@@ -436,13 +436,7 @@ class BagWriter:
         self.path = self._out.target
         tmp = self._out.tmp
         self._writer = rosbag1.Writer(tmp) if ros == "ros1" else rosbag2.Writer(tmp, version=9)
-        try:
-            self._writer.open()
-        except BaseException as exc:
-            failure = self._out.failed(exc)
-            if failure is exc:
-                raise
-            raise failure from exc
+        self._guarded(self._writer.open)
         store = typestore(ros)
         self._conns = {t: self._writer.add_connection(t, EVENT_ARRAY_TYPE, typestore=store) for t in topics}
         self._seq = {t: 0 for t in topics}
@@ -483,18 +477,22 @@ class BagWriter:
             self._seq[topic] += 1
         self._last[topic] = int(ev["t"][-1]) + self._offset
 
-    def close(self) -> None:
-        """Finish the bag and move it into place."""
-        if self._closed:
-            return
-        self._closed = True
+    def _guarded(self, call) -> None:
+        """Run a writer call; a failure removes the partial output and raises the typed error."""
         try:
-            self._writer.close()
+            call()
         except BaseException as exc:
             failure = self._out.failed(exc)
             if failure is exc:
                 raise
             raise failure from exc
+
+    def close(self) -> None:
+        """Finish the bag and move it into place."""
+        if self._closed:
+            return
+        self._closed = True
+        self._guarded(self._writer.close)
         self._out.commit()
 
     def abort(self) -> None:
