@@ -58,6 +58,16 @@ def paper_palette() -> torch.Tensor:
     return torch.from_numpy((_PAPER_PALETTE_RGB - mean) / std)  # [3 codes, 3 channels]
 
 
+def decode_paper_codes(codes, palette: torch.Tensor | None = None) -> torch.Tensor:
+    """``[T, H, W]`` paper-image codes (0 white, 1 ON, 2 OFF) -> ``[T, 3, H, W]`` float32 network input.
+
+    ``palette``: :func:`paper_palette` computed once by a caller that decodes many samples.
+    """
+    palette = paper_palette() if palette is None else palette
+    t = torch.from_numpy(np.ascontiguousarray(codes)).long()
+    return palette[t].permute(0, 3, 1, 2).contiguous()
+
+
 def _paper_codes(stream, ends, window_us):
     from ..representations import paper_image
 
@@ -195,10 +205,8 @@ class CachedSplit:
         return 3 if self.paper else int(self.left.shape[2])
 
     def _decode(self, codes):
-        t = torch.from_numpy(np.array(codes))  # a writable copy of the memory-mapped slice
-        if self.paper:
-            return self._palette[t.long()].permute(0, 3, 1, 2).contiguous()  # [T, H, W] -> [T, 3, H, W]
-        return t.float()
+        codes = np.array(codes)  # a writable copy of the memory-mapped slice
+        return decode_paper_codes(codes, self._palette) if self.paper else torch.from_numpy(codes).float()
 
     def codes(self, i: int, *, crop=None, offset=(0, 0)):
         """Paper-image caches: ``left``, ``right`` codes ``[T, h, w]`` uint8 and ``disparity`` ``[h, w]`` float32."""

@@ -10,17 +10,12 @@ much the output moves when the right view is replaced by another scene's.
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from ._curriculum import CurriculumSettings, render_pair
-from ._data import paper_palette
+from ._data import decode_paper_codes
 
 #: Constant shifts (px) of the default check.
 SHIFTS_PX = (2, 4, 8, 12, 16, 24, 32, 40)
-
-
-def _decode(codes: np.ndarray) -> torch.Tensor:
-    return paper_palette()[torch.from_numpy(codes).long()].permute(0, 3, 1, 2).contiguous()
 
 
 def _cases(height, width, shifts, planes):
@@ -66,7 +61,7 @@ def matching_check(model="activeeventnet", *, weights=None, height: int = 128, w
         rng = np.random.default_rng([seed, k])
         left, right, gt = render_pair(rng, height, width, num_bins=bins, settings=clean, disparity=disparity)
         _, other, _ = render_pair(rng, height, width, num_bins=bins, settings=clean, disparity=disparity)
-        pairs = [(_decode(left), _decode(r)) for r in (right, other)]
+        pairs = [(decode_paper_codes(left), decode_paper_codes(r)) for r in (right, other)]
         if bins == 1:
             pairs = [(a[0], b[0]) for a, b in pairs]
         pred, swapped = (predict(a, b, model=net, precision=precision) for a, b in pairs)

@@ -21,7 +21,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ._curriculum import CurriculumSettings, render_pair
-from ._data import CachedSplit, paper_palette
+from ._data import CachedSplit, decode_paper_codes, paper_palette
 from ._errors import ModelSettingsError
 
 
@@ -112,8 +112,7 @@ class StepBatches(Dataset):
         return (step * n_real) // len(self.usable) if n_real else 0
 
     def _decode(self, codes: np.ndarray) -> torch.Tensor:
-        """``[T, h, w]`` codes -> ``[T, 3, h, w]`` normalised paper image."""
-        return self.palette[torch.from_numpy(np.ascontiguousarray(codes)).long()].permute(0, 3, 1, 2).contiguous()
+        return decode_paper_codes(codes, self.palette)
 
     def _split_sample(self, position: int, crop, rng):
         n = len(self.usable)
@@ -147,13 +146,9 @@ class StepBatches(Dataset):
 def curriculum_validation_set(count: int, crop, *, num_bins: int, seed: int, settings: CurriculumSettings):
     """``count`` fixed curriculum scenes ``[(left [T, 3, h, w], right, gt [h, w])]`` (seeds apart from training)."""
     palette = paper_palette()
-
-    def decode(codes):
-        return palette[torch.from_numpy(codes).long()].permute(0, 3, 1, 2).contiguous()
-
     out = []
     for i in range(count):
         left, right, gt = render_pair(np.random.default_rng([seed, 2**31 - 1, i]), *crop, num_bins=num_bins,
                                       settings=settings)
-        out.append((decode(left), decode(right), torch.from_numpy(gt)))
+        out.append((decode_paper_codes(left, palette), decode_paper_codes(right, palette), torch.from_numpy(gt)))
     return out
