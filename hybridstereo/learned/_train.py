@@ -41,6 +41,7 @@ from .._cpu import PRECISIONS, UnsupportedPrecisionError, cpu_info, resolve_prec
 from ._curriculum import CURRICULUM_VERSION, CurriculumSettings
 from ._data import CachedSplit, precompute_split
 from ._errors import ModelSettingsError
+from ._init import INITS, identity_init
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion
 from ._loss import paper_loss
 from ._models import ActiveEventNet, ActiveEventNetPlus
@@ -98,6 +99,9 @@ class TrainSettings:
         are used as stored.
     bn_batches : int
         Training batches the validated weights' BatchNorm statistics are re-estimated on (0: none).
+    init : {"identity", "default"}
+        Initial weights of a new run: ``"identity"`` (:func:`~._init.identity_init`: the untrained
+        network is winner-take-all on its cost volume) or PyTorch's default (the paper's).
     crop_schedule : tuple of (from_step, height, width)
         Random-crop size from each step on (multiples of 16; clipped to the frame).
     stage_weights : tuple of 4 floats
@@ -140,6 +144,7 @@ class TrainSettings:
     curriculum: float = 0.0
     augment: bool = True
     bn_batches: int = 8
+    init: str = "identity"
     crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
     stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
     precision: str = "auto"
@@ -180,6 +185,8 @@ class TrainSettings:
             raise ModelSettingsError(f"lr must be positive, got {self.lr!r}")
         if self.schedule not in SCHEDULES:
             raise ModelSettingsError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if self.init not in INITS:
+            raise ModelSettingsError(f"init must be one of {INITS}, got {self.init!r}")
         if self.optimizer not in ("adamw", "adam"):
             raise ModelSettingsError(f"optimizer must be 'adamw' or 'adam', got {self.optimizer!r}")
         if self.total_steps is not None and (not isinstance(self.total_steps, int) or self.total_steps < 1):
@@ -202,7 +209,7 @@ class TrainSettings:
     def paper_recipe(cls, **kwargs) -> "TrainSettings":
         """The paper's recipe (the baseline the default is measured against), with ``kwargs`` on top."""
         paper = dict(schedule="paper", optimizer="adam", weight_decay=0.0, grad_clip=0.0, ema_decay=0.0,
-                     coarse_stages=False, curriculum=0.0, augment=False, bn_batches=0, warmup_steps=0)
+                     coarse_stages=False, curriculum=0.0, augment=False, bn_batches=0, warmup_steps=0, init="default")
         return cls(**{**paper, **kwargs})
 
     @property
@@ -214,16 +221,18 @@ class TrainSettings:
         return self.modality != "events"
 
     def build_model(self, in_channels: int = 3):
-        """A freshly initialised network (weights from ``seed``, global RNG untouched)."""
+        """A freshly initialised network (weights from ``seed`` and ``init``, global RNG untouched)."""
         common = dict(max_disp=self.max_disp, cost_volume=self.cost_volume, conv=self.conv, in_channels=in_channels)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
             if self.model == "activeeventnet":
-                return ActiveEventNet(**common)
-            if self.model == "activeeventnet_plus_fusion":
-                return ActiveEventNetPlusFusion(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins,
-                                                modality=self.modality)
-            return ActiveEventNetPlus(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins)
+                model = ActiveEventNet(**common)
+            elif self.model == "activeeventnet_plus_fusion":
+                model = ActiveEventNetPlusFusion(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins,
+                                                 modality=self.modality)
+            else:
+                model = ActiveEventNetPlus(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins)
+        return identity_init(model) if self.init == "identity" else model
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -231,6 +240,7 @@ class TrainSettings:
     @classmethod
     def from_json(cls, text: str) -> "TrainSettings":
         data = json.loads(text)
+        data.setdefault("init", "default")  # runs saved before identity_init existed started from PyTorch's
         for f in fields(cls):
             if isinstance(data.get(f.name), list):
                 data[f.name] = tuple(tuple(v) if isinstance(v, list) else v for v in data[f.name])

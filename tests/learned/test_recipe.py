@@ -173,3 +173,54 @@ def test_matching_check_scores_a_network_that_answers_the_truth():
     assert [r["case"] for r in rows] == ["shift 4 px", "shift 8 px", "shift 12 px"]
     assert [round(r["median_error"], 4) for r in rows] == [4.0, 0.0, 4.0]
     assert all(r["moved"] == 0.0 for r in rows)  # it ignores the right view
+
+
+def test_identity_init_makes_hourglasses_and_refinement_identities():
+    from hybridstereo.learned._aggregation import CostRefinement, Hourglass
+    from hybridstereo.learned._init import identity_init
+
+    torch.manual_seed(0)
+    x = torch.rand(2, 12, 16, 32)  # a cost volume is non-negative (its last layer is a ReLU)
+    hourglass, refine = identity_init(Hourglass(12)), identity_init(CostRefinement(12))
+    for mode in (True, False):
+        hourglass.train(mode), refine.train(mode)
+        with torch.no_grad():
+            torch.testing.assert_close(hourglass(x), x)
+            torch.testing.assert_close(refine(x), 2 * x)
+    assert not torch.allclose(Hourglass(12).eval()(x), x)  # the default initialisation is no identity
+
+
+def test_untrained_identity_network_is_winner_take_all_on_its_cost_volume():
+    from hybridstereo.learned._init import identity_init
+
+    torch.manual_seed(1)
+    net = identity_init(ActiveEventNet(max_disp=48)).eval()
+    with torch.no_grad():  # fresh running statistics can leave the eval-mode volume all 0 (ReLU): make it answer
+        net.cost_volume.volume11[0].weight.abs_()
+    left, right, _ = render_pair(np.random.default_rng(3), 32, 128, settings=CLEAN)
+    from hybridstereo.learned._data import decode_paper_codes
+
+    l, r = decode_paper_codes(left), decode_paper_codes(right)
+    with torch.no_grad():
+        out = net(l, r)
+        volume = net.cost_volume(net.features(l), net.features(r))
+        scale = (1 + net.heads.classifiers[3][1].eps) ** -0.5  # the head's BatchNorm at its initial statistics
+        wta = net.heads.stage(3, 2 * scale * volume, (32, 128))[0]
+    assert volume.abs().max() > 0
+    torch.testing.assert_close(out, wta, atol=1e-3, rtol=0)
+
+
+def test_train_settings_init():
+    from hybridstereo.learned._init import identity_init
+    from hybridstereo.learned._train import TrainSettings
+
+    settings = TrainSettings(max_disp=48)
+    assert settings.init == "identity" and TrainSettings.paper_recipe(max_disp=48).init == "default"
+    built = settings.build_model()
+    reference = identity_init(TrainSettings(max_disp=48, init="default").build_model())
+    for (name, a), b in zip(built.state_dict().items(), reference.state_dict().values()):
+        assert torch.equal(a, b), name
+    old = settings.to_json().replace(', "init": "identity"', "")
+    assert TrainSettings.from_json(old).init == "default"  # a run saved before identity init
+    with pytest.raises(ModelSettingsError, match="init must be one of"):
+        TrainSettings(max_disp=48, init="zeros")
