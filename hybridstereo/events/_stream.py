@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from .._errors import EventFormatError
-from ._dtype import EVENT_DTYPE
+from ._dtype import EVENT_DTYPE, FIELD_ALIASES
 
 _T_SCALE_TO_US = {"us": 1, "ms": 1_000, "s": 1_000_000, "ns": None}
 _POLARITY_CONVENTIONS = ("01", "pm1", "bool")
@@ -27,6 +27,9 @@ def _as_integer_field(values, field: str, source: str | None) -> np.ndarray:
     if arr.ndim != 1:
         raise EventFormatError(f"{_where(source)}field '{field}' must be 1-D, found shape {arr.shape}")
     if arr.dtype.kind in "iub":
+        if arr.dtype.kind == "u" and arr.dtype.itemsize == 8 and arr.size and arr.max() > np.iinfo(np.int64).max:
+            i = _first_bad(arr > np.iinfo(np.int64).max)
+            raise EventFormatError(f"{_where(source)}field '{field}' value {arr[i]} at index {i} does not fit int64")
         return arr.astype(np.int64, copy=False)
     if arr.dtype.kind == "f":
         bad = ~np.isfinite(arr) | (arr != np.round(arr))
@@ -98,6 +101,65 @@ def _convert_polarity(p, polarity: str, source: str | None) -> np.ndarray:
     return (values > 0).astype(np.uint8)
 
 
+def _resolve_size(width, height, sensor_size, source: str | None) -> tuple[int, int]:
+    """``(width, height)`` from the two arguments or from ``sensor_size`` (W, H) / tonic's (W, H, P)."""
+    if sensor_size is None:
+        if width is None or height is None:
+            raise EventFormatError(f"{_where(source)}give width= and height= (pixels) or sensor_size=(width, height)")
+        return _check_sensor(width, height, source)
+    if width is not None or height is not None:
+        raise EventFormatError(f"{_where(source)}give either width/height or sensor_size, not both")
+    size = tuple(sensor_size) if isinstance(sensor_size, (tuple, list, np.ndarray)) else ()
+    if len(size) not in (2, 3):
+        raise EventFormatError(
+            f"{_where(source)}sensor_size must be (width, height) or tonic's (width, height, polarities), "
+            f"got {sensor_size!r}"
+        )
+    return _check_sensor(size[0], size[1], source)
+
+
+def structured_fields(events: np.ndarray, source: str | None = None) -> dict[str, np.ndarray]:
+    """The x, y, t, p field views of a structured array, found by :data:`FIELD_ALIASES` (no copies).
+
+    Fields with other names are ignored; a missing field, or one named twice (``t`` and
+    ``timestamp``), raises :class:`EventFormatError`.
+    """
+    arr = np.asarray(events)
+    if arr.dtype.names is None:
+        raise EventFormatError(
+            f"{_where(source)}events must be a structured array with fields x, y, t, p (or another library's "
+            f"names for them), found dtype {arr.dtype}"
+        )
+    if arr.ndim != 1:
+        raise EventFormatError(f"{_where(source)}events must be 1-D, found shape {arr.shape}")
+    found: dict[str, str] = {}
+    for name in arr.dtype.names:
+        key = FIELD_ALIASES.get(name.lower())
+        if key is None:
+            continue
+        if key in found:
+            raise EventFormatError(
+                f"{_where(source)}fields {found[key]!r} and {name!r} both name '{key}'; drop one of them"
+            )
+        found[key] = name
+    missing = [k for k in "xytp" if k not in found]
+    if missing:
+        raise EventFormatError(
+            f"{_where(source)}structured array lacks fields {missing} (has {list(arr.dtype.names)}; "
+            f"recognised names: {sorted(FIELD_ALIASES)})"
+        )
+    return {k: arr[found[k]] for k in "xytp"}
+
+
+def _one_of(source: str | None, field: str, **given):
+    """The one non-``None`` array among the names of one field (ours and other libraries')."""
+    named = [k for k, v in given.items() if v is not None]
+    if len(named) != 1:
+        found = "none of them" if not named else " and ".join(named)
+        raise EventFormatError(f"{_where(source)}field '{field}': give exactly one of {list(given)}, found {found}")
+    return given[named[0]]
+
+
 def _check_sensor(width, height, source: str | None) -> tuple[int, int]:
     for name, v in (("width", width), ("height", height)):
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 0 < int(v) <= 65535:
@@ -131,7 +193,8 @@ class EventStream:
     """Time-sorted events of one camera with its sensor size.
 
     The events are a read-only structured array of :data:`EVENT_DTYPE`
-    (``x``, ``y``: pixels; ``t``: int64 µs; ``p``: 0 OFF / 1 ON). Slicing by
+    (``t``: int64 µs; ``x``, ``y``: uint16 pixels; ``p``: uint8 0 OFF / 1 ON; a 16-byte
+    aligned record, so ``torch.from_numpy(stream.x)`` is a view). Slicing by
     time is a binary search and returns views, so windows cost O(log n).
 
     Build streams with :meth:`from_arrays` (checked and converted) or
@@ -146,7 +209,7 @@ class EventStream:
         if arr.dtype != EVENT_DTYPE:
             raise EventFormatError(
                 f"{_where(source)}events must have dtype {EVENT_DTYPE}, found {arr.dtype}; "
-                "use EventStream.from_arrays to convert other layouts"
+                "use EventStream.from_structured (any field layout or names) or from_arrays to convert"
             )
         if arr.ndim != 1:
             raise EventFormatError(f"{_where(source)}events must be 1-D, found shape {arr.shape}")
@@ -181,15 +244,18 @@ class EventStream:
         *,
         x,
         y,
-        t,
-        p,
-        width: int,
-        height: int,
+        t=None,
+        p=None,
+        width: int | None = None,
+        height: int | None = None,
         t_unit: str = "us",
-        polarity: str = "01",
+        polarity="01",
         t_offset_us: int = 0,
         swap_xy: bool = False,
         source: str | None = None,
+        sensor_size=None,
+        timestamp=None,
+        on=None,
     ) -> "EventStream":
         """Build a stream from per-field arrays, converting only named conventions.
 
@@ -199,12 +265,17 @@ class EventStream:
             Column and row in pixels (integers; integral floats accepted).
         t : array_like, shape (n,)
             Timestamps in ``t_unit`` (``"us"`` integers by default; ``"s"``, ``"ms"``,
-            ``"ns"`` are converted to µs with rounding).
+            ``"ns"`` are converted to µs with rounding). ``timestamp=`` (dv-processing's
+            name) is the same field.
         p : array_like, shape (n,)
-            Polarity in the named convention: ``"01"`` (0 OFF, 1 ON), ``"pm1"`` (-1/+1)
-            or ``"bool"`` (False OFF, True ON).
+            Polarity in the named convention. ``on=`` (faery's bool field) is the same field.
+        polarity : {"01", "pm1", "bool"} or array_like
+            The convention of ``p``: ``"01"`` (0 OFF, 1 ON; bool arrays too), ``"pm1"`` (-1/+1)
+            or ``"bool"`` (a bool array only). An array here is dv-processing's ``polarity``
+            field (0/1) and stands for ``p``.
         width, height : int
-            Sensor size in pixels.
+            Sensor size in pixels; or ``sensor_size=(width, height)`` (tonic's
+            ``(width, height, polarities)`` too).
         t_offset_us : int
             Added to every timestamp (e.g. DSEC's uint32 ``t`` plus ``t_offset``).
         swap_xy : bool
@@ -215,9 +286,16 @@ class EventStream:
         Raises
         ------
         EventFormatError
-            Lengths differ, values do not fit, coordinates leave the sensor, or t decreases.
+            Lengths differ, values do not fit, coordinates leave the sensor, t decreases, or a
+            field is given twice (``t`` and ``timestamp``; ``p``, ``on`` and a ``polarity`` array).
         """
-        width, height = _check_sensor(width, height, source)
+        width, height = _resolve_size(width, height, sensor_size, source)
+        if not isinstance(polarity, str):  # dv-processing's field name: polarity=<0/1 array>
+            p = _one_of(source, "p", p=p, on=on, polarity=polarity)
+            polarity = "01"
+        else:
+            p = _one_of(source, "p", p=p, on=on)
+        t = _one_of(source, "t", t=t, timestamp=timestamp)
         if swap_xy:
             x, y = y, x
         xs = _as_integer_field(x, "x", source)
@@ -241,10 +319,44 @@ class EventStream:
         return cls._wrap(events, width, height)
 
     @classmethod
-    def from_structured(cls, events: np.ndarray, width: int, height: int, *, source: str | None = None):
-        """Validate an array of :data:`EVENT_DTYPE` (copied so the caller's array stays untouched)."""
+    def from_structured(
+        cls,
+        events: np.ndarray,
+        width: int | None = None,
+        height: int | None = None,
+        *,
+        sensor_size=None,
+        t_unit: str = "us",
+        polarity: str = "01",
+        t_offset_us: int = 0,
+        source: str | None = None,
+    ) -> "EventStream":
+        """A stream from any structured event array, in one call (always a copy; the input is untouched).
+
+        Field names are matched by :data:`~hybridstereo.events.FIELD_ALIASES`, so these go in as they come:
+        an array of :data:`EVENT_DTYPE` or of the old packed :data:`PACKED_EVENT_DTYPE`;
+        dv-processing's ``EventStore.numpy()`` (``timestamp`` int64 µs, ``x``/``y`` int16,
+        ``polarity`` int8); faery's arrays (``t`` uint64 µs, ``on`` bool); tonic's (``x, y, t, p``
+        in any order and integer or bool types). Only the conventions the caller names are
+        converted (``t_unit``, ``polarity``, ``t_offset_us``: see :meth:`from_arrays`); a size is
+        ``width, height`` or ``sensor_size`` ((W, H) or tonic's (W, H, P)).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> dv = np.zeros(2, dtype=[("timestamp", "<i8"), ("x", "<i2"), ("y", "<i2"), ("polarity", "i1")])
+        >>> dv["timestamp"], dv["x"], dv["polarity"] = [10, 20], [3, 5], [1, 0]
+        >>> EventStream.from_structured(dv, sensor_size=(346, 260)).t.tolist()
+        [10, 20]
+        """
         arr = np.asarray(events)
-        return cls(arr.copy() if arr.dtype == EVENT_DTYPE else arr, width, height, source=source)
+        plain = arr.dtype == EVENT_DTYPE and t_unit == "us" and polarity == "01" and not t_offset_us
+        if plain:
+            width, height = _resolve_size(width, height, sensor_size, source)
+            return cls(arr.copy(), width, height, source=source)
+        fields = structured_fields(arr, source)
+        return cls.from_arrays(**fields, width=width, height=height, sensor_size=sensor_size, t_unit=t_unit,
+                               polarity=polarity, t_offset_us=t_offset_us, source=source)
 
     @classmethod
     def empty(cls, width: int, height: int) -> "EventStream":
@@ -312,8 +424,13 @@ class EventStream:
 
     @property
     def shape(self) -> tuple[int, int]:
-        """Image shape ``(height, width)`` of the sensor."""
+        """Image shape ``(height, width)`` of the sensor (a ``shape`` is (H, W); a ``size`` is (W, H))."""
         return (self._height, self._width)
+
+    @property
+    def sensor_size(self) -> tuple[int, int]:
+        """Sensor size ``(width, height)`` in pixels, as :attr:`Recording.sensor_size` and ``DAVIS346_SIZE``."""
+        return (self._width, self._height)
 
     def __len__(self) -> int:
         return self._events.shape[0]
