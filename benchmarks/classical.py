@@ -144,7 +144,7 @@ def accuracy(left, right, times, gt, label: str) -> None:
     l8, r8 = count_bins(left, times), count_bins(right, times)
     print(f"\n== accuracy on {label}: {times.size} bins of {WINDOW_US} µs (count image), D = 64")
     for name, m in opencv_matchers(64).items():
-        pred = np.stack([from_opencv_disparity(m.compute(a, b), 64) for a, b in zip(l8, r8)])
+        pred = np.stack([from_opencv_disparity(m.compute(a, b), 64) for a, b in zip(l8[:, 0], r8[:, 0])])
         print(f"  OpenCV {name:15s} {score(pred, gt)}")
     for paths in (3, 4):
         for checks, kwargs in (("", {}), (", loose", LOOSE)):
@@ -215,7 +215,7 @@ def main() -> None:
     if "speed" in parts:
         k = indoor[2].size - 1
         l8, r8 = count_bins(indoor[0], indoor[2][k:]), count_bins(indoor[1], indoor[2][k:])
-        speed(l8[0], r8[0], args.repeats)
+        speed(l8[0, 0], r8[0, 0], args.repeats)
     if "accuracy" in parts:
         accuracy(*indoor, label=f"{args.data} indoor, projector on")
         if args.split:

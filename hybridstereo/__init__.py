@@ -23,6 +23,8 @@ _SUBMODULES = (
 _LAZY_FUNCTIONS = {
     "sgm": "hybridstereo.classical",
     "census_sgm": "hybridstereo.classical",
+    "SGBMMatcher": "hybridstereo.classical",
+    "CensusMatcher": "hybridstereo.classical",
 }
 
 __all__ = ["DAVIS346_SIZE", "EVENT_DTYPE", "CpuInfo", "EventFormatError", "EventStream", "ShapeError",

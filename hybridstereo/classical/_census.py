@@ -9,7 +9,8 @@ import numpy as np
 
 from .._errors import ShapeError
 from . import _kernels as K
-from ._inputs import ClassicalError, bins_as_uint8, check_choice, check_float, check_int
+from ._inputs import ClassicalError, bins_as_uint8, check_choice, check_float, check_int, pair_as_uint8
+from ._matcher import StereoMatcher
 
 WINDOWS = {"5x5": (5, 5), "7x7": (7, 7), "9x7": (7, 9)}  # name "WxH" -> (win_h, win_w)
 
@@ -168,10 +169,11 @@ class CensusSettings:
         return np.maximum(p2, self.P1 + 1).astype(np.int32)
 
 
-class CensusMatcher:
+class CensusMatcher(StereoMatcher):
     """Census SGM matcher that keeps its buffers between calls (one image size at a time).
 
-    ``CensusMatcher(settings).compute(left, right)`` runs census → Hamming costs → SGM
+    ``CensusMatcher(settings).compute(left, right)`` (or ``CensusMatcher.create(max_disp=64,
+    paths=3).compute(left, right)``; the interface of :class:`StereoMatcher`) runs census → Hamming costs → SGM
     over 3, 4 or 8 paths → WTA with uniqueness, left-right check and sub-pixel
     refinement → speckle removal. With 3 or 4 paths all of it is one kernel
     (:func:`._kernels.match3_kernel`: one sweep, one parallel region;
@@ -186,12 +188,11 @@ class CensusMatcher:
     settings : CensusSettings, optional
     """
 
+    settings_type = CensusSettings
+
     def __init__(self, settings: CensusSettings | None = None):
-        if settings is None:
-            settings = CensusSettings()
-        if not isinstance(settings, CensusSettings):
-            raise ClassicalError(f"settings: expected CensusSettings, found {type(settings).__name__}")
-        self.settings = settings
+        super().__init__(settings)
+        settings = self.settings
         self._shape = None
         self._p2 = settings.p2_table()
         self._d_tag = K.disparity_tag(settings.max_disp)  # D as a type: constant d loops in the 3/4-path kernels
@@ -265,7 +266,7 @@ class CensusMatcher:
         agg : ndarray, shape (H, W, D), uint16
             Overwritten by the next call; copy it to keep it.
         """
-        left, right = self._check_pair(left, right)
+        left, right = pair_as_uint8(left, right)
         self._buffers(left.shape)
         self._census(left, right)
         if self.settings.paths == 3:
@@ -278,46 +279,18 @@ class CensusMatcher:
             self._sgm8(left)
         return self._agg
 
-    @staticmethod
-    def _check_pair(left, right):
-        arrs = []
-        for name, a in (("left", left), ("right", right)):
-            a = np.asarray(a)
-            if a.ndim != 2 or a.dtype != np.uint8:
-                raise ShapeError(f"{name}: expected a uint8 image [H, W], found {a.dtype} with shape {a.shape}")
-            if a.shape[0] < 3 or a.shape[1] < 3:
-                raise ShapeError(f"{name}: images must be at least 3x3 pixels, found {a.shape}")
-            arrs.append(np.ascontiguousarray(a))
-        if arrs[0].shape != arrs[1].shape:
-            raise ShapeError(f"right: shape {arrs[1].shape} does not match left {arrs[0].shape}")
-        return arrs
-
-    def compute(self, left, right, *, return_confidence: bool = False):
-        """Disparity of one rectified pair.
-
-        Parameters
-        ----------
-        left, right : ndarray, shape (H, W), uint8
-        return_confidence : bool
-
-        Returns
-        -------
-        disparity : ndarray, shape (H, W), float32
-            Left-view disparity in px, NaN where rejected (flat window, uniqueness,
-            LR check, speckle, or the left border where fewer than 2 disparities exist).
-        confidence : ndarray, shape (H, W), float32
-            Only with ``return_confidence``: the uniqueness margin ``1 - best/second``
-            in [0, 1] of the aggregated costs, 0 where the disparity is NaN.
-        """
+    def _compute(self, left, right, with_confidence):
+        """Disparity and the uniqueness-margin confidence (``1 - best/second`` of the aggregated costs,
+        in [0, 1], 0 where NaN) of one uint8 pair; NaN where rejected (flat window, uniqueness, LR check,
+        speckle, or the left border where fewer than 2 disparities exist)."""
         s = self.settings
-        left, right = self._check_pair(left, right)
         self._buffers(left.shape)
         h, w = left.shape
         disp = np.empty((h, w), np.float32)
         conf = np.empty((h, w), np.float32)
         if s.paths in (3, 4):  # census, SGM with the selection and checks fused, speckle: one kernel
             self._match(left, right, disp, conf)
-            return (disp, conf) if return_confidence else disp
+            return disp, conf
         self._census(left, right)
         self._sgm8(left)
         K.select_kernel(self._agg, s.uniqueness, s.subpixel, disp, conf, self._best_d, self._right_key)
@@ -329,7 +302,7 @@ class CensusMatcher:
             conf[flat] = 0.0
         if s.speckle_window > 0:
             K.speckle_kernel(disp, conf, s.speckle_window, np.float32(s.speckle_range), self._parent, self._size)
-        return (disp, conf) if return_confidence else disp
+        return disp, conf
 
 
 _MATCHERS = threading.local()  # per thread: the matchers of the last few settings, their buffers reused
@@ -363,10 +336,11 @@ def census_sgm(left_bins, right_bins, *, max_disp: int = 64, window: str = "9x7"
 
     Parameters
     ----------
-    left_bins, right_bins : ndarray, shape (H, W) or (N, H, W), or EventStream
-        Rectified single-channel bins (uint8, or any numeric dtype normalised per
-        frame by :func:`hybridstereo.representations.normalize_to_uint8`), or event
-        streams binned at ``times_us`` over ``window_us`` (see ``representation``).
+    left_bins, right_bins : ndarray, shape (H, W), (1, H, W) or (N, 1, H, W), or EventStream
+        Rectified single-channel bins (the axis before H, W is channels: a 2-channel
+        count image or an [H, W, 3] picture raises ShapeError; uint8, or any numeric
+        dtype normalised per frame by :func:`hybridstereo.representations.normalize_to_uint8`),
+        or event streams binned at ``times_us`` over ``window_us`` (see ``representation``).
     max_disp, window, reference, paths, P1, P2, p2_gradient, uniqueness, lr_max_diff, subpixel,
     speckle_window, speckle_range, min_texture_bits
         See :class:`CensusSettings`.
@@ -382,7 +356,7 @@ def census_sgm(left_bins, right_bins, *, max_disp: int = 64, window: str = "9x7"
     Returns
     -------
     disparity : ndarray, shape (H, W) or (N, H, W), float32
-        NaN where there is no answer.
+        NaN where there is no answer; ``(N, H, W)`` for ``[N, 1, H, W]`` inputs or a 1-D ``times_us``.
     confidence : ndarray, same shape, float32
         Only with ``return_confidence``.
 
@@ -411,7 +385,7 @@ def census_sgm(left_bins, right_bins, *, max_disp: int = 64, window: str = "9x7"
     matcher = _cached_matcher(settings)
     disps, confs = [], []
     for a, b in zip(left8, right8):
-        d, c = matcher.compute(a, b, return_confidence=True)
+        d, c = matcher._compute(a, b, True)
         disps.append(d)
         confs.append(c)
     disp, conf = np.stack(disps), np.stack(confs)

@@ -406,7 +406,7 @@ def pattern_sgm(left: EventStream, right: EventStream, times_us, window_us: int,
     pl, pr = np.stack(pats_l), np.stack(pats_r)
     win = WINDOWS[census_kwargs.get("window", "9x7")]
     evidence = pattern_evidence(pl, window=win)
-    disp, conf = census_sgm(pl, pr, return_confidence=True, **census_kwargs)
+    disp, conf = census_sgm(pl[:, None], pr[:, None], return_confidence=True, **census_kwargs)  # [N, 1, H, W]
     weak = evidence < m_ev
     disp[weak] = np.nan
     conf = np.where(weak, 0.0, conf * np.minimum(1.0, evidence / max(4.0 * m_ev, 1e-12))).astype(np.float32)

@@ -178,7 +178,8 @@ def reconstruct(stream: EventStream, times_us, *, settings: ReconstructionSettin
 
     Returns
     -------
-    images : ndarray, shape (N, H, W) or (H, W) for a scalar time, float32
+    images : ndarray, shape (N, 1, H, W), or (1, H, W) for a scalar time, float32
+        Single-channel images in the package's layout (what the matchers take).
     """
     if not isinstance(stream, EventStream):
         raise EventFormatError(f"stream: expected an EventStream, found {type(stream).__name__}")
@@ -216,7 +217,7 @@ def reconstruct(stream: EventStream, times_us, *, settings: ReconstructionSettin
         rec.push(stream[cursor:end])
         cursor = end
         out[k] = rec.log_image(int(t)) if output == "log" else rec.image(int(t))
-    return out if np.ndim(times_us) else out[0]
+    return out[:, None] if np.ndim(times_us) else out[:1]
 
 
 def sgm_on_reconstruction(left: EventStream, right: EventStream, times_us, *,

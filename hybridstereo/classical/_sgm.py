@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._inputs import ClassicalError, bins_as_uint8, check_choice, check_int
+from ._matcher import StereoMatcher
 
 MODES = ("sgbm", "3way", "hh", "hh4")
 
@@ -183,10 +184,12 @@ def sgm(left_bins, right_bins, *, max_disp: int = 64, mode: str = "sgbm", block_
 
     Parameters
     ----------
-    left_bins, right_bins : ndarray, shape (H, W) or (N, H, W), or EventStream
-        Rectified single-channel bins: uint8 used as is, other numeric dtypes mapped
-        per frame by :func:`hybridstereo.representations.normalize_to_uint8`.
-        Multi-channel representations are reduced first with
+    left_bins, right_bins : ndarray, shape (H, W), (1, H, W) or (N, 1, H, W), or EventStream
+        Rectified single-channel bins (the axis before H, W is channels; anything else,
+        e.g. a 2-channel count image or an [H, W, 3] picture, raises ShapeError): uint8
+        used as is, other numeric dtypes mapped per frame by
+        :func:`hybridstereo.representations.normalize_to_uint8`. Multi-channel
+        representations are reduced first with
         :func:`hybridstereo.representations.to_single_channel`. Event streams are
         binned at ``times_us`` (bin end times, µs) over ``window_us``.
     max_disp, mode, block_size, P1, P2, uniqueness, speckle_window, speckle_range, pre_filter_cap
@@ -212,6 +215,7 @@ def sgm(left_bins, right_bins, *, max_disp: int = 64, mode: str = "sgbm", block_
     Returns
     -------
     disparity : ndarray, shape (H, W) or (N, H, W), float32
+        ``(N, H, W)`` for ``[N, 1, H, W]`` inputs or a 1-D ``times_us``.
         Left-view disparity in px (right pixel ``x - d`` sees left pixel ``x``), NaN
         where OpenCV gives no answer and where the left block has no horizontal texture
         (see :func:`textured`).
@@ -235,26 +239,46 @@ def sgm(left_bins, right_bins, *, max_disp: int = 64, mode: str = "sgbm", block_
                             pre_filter_cap=pre_filter_cap)
     left8, right8, batched = bins_as_uint8(left_bins, right_bins, times_us=times_us, window_us=window_us,
                                            representation=representation)
-    width = left8.shape[2]
-    if settings.num_disparities + settings.block_size // 2 >= width:
-        raise ClassicalError(
-            f"max_disp: OpenCV searches {settings.num_disparities} disparities (max_disp={settings.max_disp} rounded up "
-            f"to a multiple of 16) and needs images wider than that + block_size // 2; found width {width}: lower "
-            "max_disp or use census_sgm"
-        )
-    matcher = settings.create()
-    disps, confs = [], []
-    for a, b in zip(left8, right8):
-        d = from_opencv_disparity(matcher.compute(a, b), settings.max_disp)
-        d[~textured(a, settings.block_size)] = np.nan
-        disps.append(d)
-        if return_confidence:
-            raw_right = matcher.compute(np.ascontiguousarray(b[:, ::-1]), np.ascontiguousarray(a[:, ::-1]))
-            d_right = from_opencv_disparity(raw_right, settings.max_disp)[:, ::-1]
-            confs.append(_confidence(d, d_right))
-    disp = np.stack(disps)
-    conf = np.stack(confs) if return_confidence else None
+    matcher = SGBMMatcher(settings)
+    pairs = [matcher._compute(a, b, return_confidence) for a, b in zip(left8, right8)]
+    disp = np.stack([d for d, _ in pairs])
+    conf = np.stack([c for _, c in pairs]) if return_confidence else None
     if not batched:
         disp = disp[0]
         conf = conf[0] if return_confidence else None
     return (disp, conf) if return_confidence else disp
+
+
+class SGBMMatcher(StereoMatcher):
+    """OpenCV StereoSGBM as a matcher object: ``SGBMMatcher.create(max_disp=64).compute(left, right)``.
+
+    The same answers as :func:`sgm` (float32 px, NaN where OpenCV gives no answer or the left block
+    has no horizontal texture); ``compute(..., return_confidence=True)`` adds :func:`sgm`'s
+    confidence. The configured ``cv2.StereoSGBM`` is built once and reused.
+
+    Parameters
+    ----------
+    settings : SGBMSettings, optional
+    """
+
+    settings_type = SGBMSettings
+
+    def __init__(self, settings: SGBMSettings | None = None):
+        super().__init__(settings)
+        self._cv = self.settings.create()
+
+    def _compute(self, left8, right8, with_confidence):
+        s = self.settings
+        width = left8.shape[1]
+        if s.num_disparities + s.block_size // 2 >= width:
+            raise ClassicalError(
+                f"max_disp: OpenCV searches {s.num_disparities} disparities (max_disp={s.max_disp} rounded up "
+                f"to a multiple of 16) and needs images wider than that + block_size // 2; found width {width}: lower "
+                "max_disp or use census_sgm"
+            )
+        d = from_opencv_disparity(self._cv.compute(left8, right8), s.max_disp)
+        d[~textured(left8, s.block_size)] = np.nan
+        if not with_confidence:
+            return d, None
+        raw_right = self._cv.compute(np.ascontiguousarray(right8[:, ::-1]), np.ascontiguousarray(left8[:, ::-1]))
+        return d, _confidence(d, from_opencv_disparity(raw_right, s.max_disp)[:, ::-1])

@@ -26,7 +26,8 @@ class Bins:
     starts_us, windows_us, ends_us : ndarray, shape (N,), int64
         Half-open time window ``[start, start + window)`` of each bin, ``end = start + window``.
     batched : bool
-        ``times_us`` was given: outputs keep the leading N axis.
+        ``times_us`` was a 1-D array: outputs keep the leading N axis. A scalar ``times_us``
+        (one bin) never adds it (the package's one shape rule, as in the matchers and ``predict``).
     """
 
     bounds: np.ndarray
@@ -98,6 +99,7 @@ def resolve_bins(stream: EventStream, times_us, window_us) -> Bins:
         )
     if window_us is None:
         raise RepresentationError("window_us: required with times_us (the length of each bin in µs)")
+    batched = np.ndim(times_us) > 0
     window = check_int("window_us", window_us, minimum=1)
     ends = _times_array(times_us)
     bounds = np.ascontiguousarray(stream.bin_bounds(ends, window), dtype=np.int64)
@@ -106,7 +108,7 @@ def resolve_bins(stream: EventStream, times_us, window_us) -> Bins:
         starts_us=ends - window,
         windows_us=np.full(ends.shape, window, dtype=np.int64),
         ends_us=ends,
-        batched=True,
+        batched=batched,
     )
 
 

@@ -26,7 +26,9 @@ def to_single_channel(rep, *, mode="sum") -> np.ndarray:
 
     Returns
     -------
-    image : ndarray, shape (H, W) or (N, H, W), float32
+    image : ndarray, shape (1, H, W) or (N, 1, H, W), float32
+        The channel axis is kept (C = 1), so the result is what the matchers take and a
+        stack of bins stays distinct from a multi-channel image.
     """
     arr = np.asarray(rep)
     if arr.ndim not in (3, 4):
@@ -38,17 +40,17 @@ def to_single_channel(rep, *, mode="sum") -> np.ndarray:
     axis = arr.ndim - 3
     a = arr.astype(np.float64, copy=False)
     if mode == "sum":
-        out = a.sum(axis=axis)
+        out = a.sum(axis=axis, keepdims=True)
     elif mode == "abs_sum":
-        out = np.abs(a).sum(axis=axis)
+        out = np.abs(a).sum(axis=axis, keepdims=True)
     elif mode == "on_minus_off":
         if arr.shape[axis] != 2:
             raise ShapeError(f"rep: mode 'on_minus_off' needs 2 channels (OFF, ON), found {arr.shape[axis]}")
-        out = np.take(a, 1, axis=axis) - np.take(a, 0, axis=axis)
+        out = np.take(a, [1], axis=axis) - np.take(a, [0], axis=axis)
     elif mode == "max":
-        out = a.max(axis=axis)
+        out = a.max(axis=axis, keepdims=True)
     else:
-        out = a.mean(axis=axis)
+        out = a.mean(axis=axis, keepdims=True)
     return out.astype(np.float32)
 
 
@@ -66,7 +68,8 @@ def normalize_to_uint8(img, *, clip_percentile=99.0) -> np.ndarray:
 
     Parameters
     ----------
-    img : array_like, shape (H, W) or (N, H, W)
+    img : array_like, shape (H, W), (1, H, W), (N, 1, H, W) or any (..., H, W)
+        Every trailing ``[H, W]`` frame is scaled on its own.
     clip_percentile : float
         In (0, 100]; 100 scales by the maximum.
 
@@ -75,8 +78,8 @@ def normalize_to_uint8(img, *, clip_percentile=99.0) -> np.ndarray:
     image : ndarray, same shape, uint8
     """
     arr = np.asarray(img)
-    if arr.ndim not in (2, 3):
-        raise ShapeError(f"img: expected [H, W] or [N, H, W], found shape {arr.shape}")
+    if arr.ndim < 2:
+        raise ShapeError(f"img: expected [H, W] frames (e.g. [1, H, W] or [N, 1, H, W]), found shape {arr.shape}")
     if arr.dtype.kind not in "biuf":
         raise ShapeError(f"img: expected a numeric array, found dtype {arr.dtype}")
     if isinstance(clip_percentile, bool) or not isinstance(clip_percentile, (int, float, np.integer, np.floating)) \

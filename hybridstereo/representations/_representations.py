@@ -5,7 +5,8 @@ new array (inputs are never modified). Called with the stream alone, the whole
 stream is one window ``[t_first, t_last + 1)`` µs and the output is ``[C, H, W]``.
 Called with ``times_us=`` and ``window_us=``, bin k holds the events with
 ``times_us[k] - window_us <= t < times_us[k]`` (half-open, bins *ending* at the
-label times, DESIGN §2), the output is ``[N, C, H, W]``, and all bins go through
+label times, DESIGN §2), the output is ``[N, C, H, W]`` for a 1-D ``times_us`` and
+``[C, H, W]`` for a scalar one (a scalar never adds an axis), and all bins go through
 one Numba kernel call (plus one per-pixel finishing kernel for the paper image
 and the surfaces) — never a Python loop over bins. An empty stream or bin gives zeros (the surface of active
 events gives its documented fill value, NaN).
@@ -50,13 +51,14 @@ def count_image(stream, *, times_us=None, window_us=None) -> np.ndarray:
     ----------
     stream : EventStream
     times_us : int or array_like of int, shape (N,), optional
-        Bin end times (µs); needs ``window_us``.
+        Bin end times (µs); needs ``window_us``. A scalar gives one bin without the N axis.
     window_us : int, optional
         Bin length (µs).
 
     Returns
     -------
     counts : ndarray, shape (2, H, W) or (N, 2, H, W), float32
+        ``(N, 2, H, W)`` only for a 1-D ``times_us``.
         Channel 0 = OFF, 1 = ON; exact integers (float32 holds counts up to 2**24).
     """
     check_stream(stream)
@@ -228,7 +230,7 @@ def time_surface(stream, *, tau_us, t_ref_us=None, times_us=None, window_us=None
     bins = resolve_bins(stream, times_us, window_us)
     t_ref = bins.ends_us
     if t_ref_us is not None:
-        if bins.batched:
+        if times_us is not None:
             raise RepresentationError("t_ref_us: not allowed with times_us (each bin decays to its own end time)")
         ref = check_int("t_ref_us", t_ref_us, minimum=-(2**62))
         if len(stream) and ref < int(stream.t[-1]):
@@ -278,7 +280,7 @@ def event_stack(stream, *, num_stacks=10, num_events=None, times_us=None, window
         ends = resolve_bins(stream, times_us, 1).ends_us
         i1 = stream.index_at(ends)
         bounds = np.stack([np.maximum(i1 - num_events, 0), i1], axis=1).astype(np.int64)
-        batched = True
+        batched = np.ndim(times_us) > 0
     else:
         bins = resolve_bins(stream, times_us, window_us)
         bounds = bins.bounds.copy()

@@ -187,10 +187,12 @@ def _as_rgb(name: str, image) -> np.ndarray:
     img = np.asarray(image)
     if img.dtype != np.uint8:
         raise ShapeError(f"{name}: expected uint8, found {img.dtype} (use colorize_* first)")
+    if img.ndim == 3 and img.shape[0] == 1 and img.shape[2] != 3:
+        img = img[0]  # a single-channel image in the package's [1, H, W] layout (to_single_channel)
     if img.ndim == 2:
         img = np.repeat(img[..., None], 3, axis=2)
     if img.ndim != 3 or img.shape[2] != 3:
-        raise ShapeError(f"{name}: expected [H, W, 3] RGB or [H, W] grey, found shape {img.shape}")
+        raise ShapeError(f"{name}: expected [H, W, 3] RGB, [H, W] or [1, H, W] grey, found shape {img.shape}")
     return img
 
 

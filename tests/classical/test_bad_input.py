@@ -48,7 +48,7 @@ def test_sgm_range_wider_than_the_image_is_a_typed_error(width, max_disp, ok):
 
 @pytest.mark.parametrize("matcher", [sgm, census_sgm])
 def test_empty_stacks_and_empty_times_are_typed_errors(matcher):
-    none = np.zeros((0, 20, 40), np.uint8)
+    none = np.zeros((0, 1, 20, 40), np.uint8)
     with pytest.raises(ShapeError, match="N = 0"):
         matcher(none, none, max_disp=16)
     empty = EventStream.empty(40, 20)

@@ -154,7 +154,7 @@ def test_batch_and_no_mutation(rng):
     left = _texture(rng, (3, 20, 40))
     right = np.roll(left, -3, axis=2)
     before = left.copy(), right.copy()
-    d = census_sgm(left, right, max_disp=8)
+    d = census_sgm(left[:, None], right[:, None], max_disp=8)  # a batch is [N, 1, H, W]
     assert d.shape == (3, 20, 40)
     np.testing.assert_array_equal(d[1], census_sgm(left[1], right[1], max_disp=8))
     np.testing.assert_array_equal(left, before[0])
@@ -189,8 +189,8 @@ def test_bad_inputs():
         census_sgm(np.zeros((2, 3, 10, 20)), np.zeros((2, 3, 10, 20)))
     with pytest.raises(ShapeError, match="NaN"):
         census_sgm(np.full((10, 20), np.nan), np.zeros((10, 20)))
-    with pytest.raises(ShapeError, match="uint8"):
-        CensusMatcher().compute(np.zeros((10, 20)), np.zeros((10, 20)))
+    with pytest.raises(ShapeError, match="compute\\(\\) matches one pair"):
+        CensusMatcher().compute(np.zeros((2, 1, 10, 20)), np.zeros((2, 1, 10, 20)))
     with pytest.raises(ShapeError, match="times_us"):
         census_sgm(np.zeros((10, 20)), np.zeros((10, 20)), times_us=[1], window_us=1)
 

@@ -56,8 +56,8 @@ def test_chunked_pushes_equal_one_push_and_reconstruct(rng):
     np.testing.assert_array_equal(rec.log_image(200_000), whole)
     times = [50_000, 120_000, 200_000]
     batch = reconstruct(s, times)
-    assert batch.shape == (3, 8, 9)
-    np.testing.assert_array_equal(batch[2], whole)
+    assert batch.shape == (3, 1, 8, 9) and reconstruct(s, 120_000).shape == (1, 8, 9)  # [N, 1, H, W] / [1, H, W]
+    np.testing.assert_array_equal(batch[2, 0], whole)
     np.testing.assert_array_equal(reconstruct(s, 120_000), batch[1])
 
 
@@ -69,7 +69,7 @@ def test_reconstruct_with_frames_matches_manual(rng):
     rec.push(s.window(0, 40_000)).push_frame(frames[0], 40_000)
     rec.push(s.window(40_000, 90_000)).push_frame(frames[1], 90_000)
     rec.push(s.window(90_000, 150_000))
-    np.testing.assert_allclose(out[0], rec.log_image(150_000), rtol=1e-6)
+    np.testing.assert_allclose(out[0, 0], rec.log_image(150_000), rtol=1e-6)
 
 
 def test_order_and_shape_checks(rng):

@@ -41,7 +41,7 @@ def test_confidence_and_batch(rng):
     right = np.roll(left, -5, axis=2)
     right[1] = rng.random((40, 90)) * 200  # second pair: no correspondence at all
     before = left.copy()
-    d, c = sgm(left, right, max_disp=16, return_confidence=True)
+    d, c = sgm(left[:, None], right[:, None], max_disp=16, return_confidence=True)  # a batch is [N, 1, H, W]
     np.testing.assert_array_equal(left, before)
     assert d.shape == c.shape == (2, 40, 90)
     assert ((c >= 0) & (c <= 1)).all() and (c[np.isnan(d)] == 0).all()

@@ -51,7 +51,8 @@ def test_census_no_worse_than_3way_on_active_stereo_bins(paths):
     left, right, times, gt = _scene("indoor")
     l8, r8 = _bins(left, times), _bins(right, times)
     m = SGBMSettings(max_disp=64, mode="3way").create()
-    ref = evaluate(np.stack([from_opencv_disparity(m.compute(a, b), 64) for a, b in zip(l8, r8)]), gt, max_disp=192)
+    ref = evaluate(np.stack([from_opencv_disparity(m.compute(a, b), 64) for a, b in zip(l8[:, 0], r8[:, 0])]), gt,
+                   max_disp=192)
     default = evaluate(census_sgm(l8, r8, max_disp=64, paths=paths), gt, max_disp=192)
     assert default["epe"] < 0.5 * ref["epe"] and default["d1"] < 0.5 * ref["d1"]
     dense = evaluate(census_sgm(l8, r8, max_disp=64, paths=paths, uniqueness=0.05, lr_max_diff=2, P2=120), gt,

@@ -103,15 +103,16 @@ def test_bad_settings(s, call, match):
 
 def test_to_single_channel_modes():
     rep = np.array([[[1.0, 0.0]], [[2.0, -3.0]]])  # [C=2, H=1, W=2]
-    np.testing.assert_array_equal(to_single_channel(rep), [[3.0, -3.0]])
-    np.testing.assert_array_equal(to_single_channel(rep, mode="abs_sum"), [[3.0, 3.0]])
-    np.testing.assert_array_equal(to_single_channel(rep, mode="on_minus_off"), [[1.0, -3.0]])
-    np.testing.assert_array_equal(to_single_channel(rep, mode="max"), [[2.0, 0.0]])
-    np.testing.assert_array_equal(to_single_channel(rep, mode="mean"), [[1.5, -1.5]])
+    # the channel axis stays (C = 1): [C, H, W] -> [1, H, W], [N, C, H, W] -> [N, 1, H, W]
+    np.testing.assert_array_equal(to_single_channel(rep), [[[3.0, -3.0]]])
+    np.testing.assert_array_equal(to_single_channel(rep, mode="abs_sum"), [[[3.0, 3.0]]])
+    np.testing.assert_array_equal(to_single_channel(rep, mode="on_minus_off"), [[[1.0, -3.0]]])
+    np.testing.assert_array_equal(to_single_channel(rep, mode="max"), [[[2.0, 0.0]]])
+    np.testing.assert_array_equal(to_single_channel(rep, mode="mean"), [[[1.5, -1.5]]])
     batch = np.stack([rep, 2 * rep])
     out = to_single_channel(batch, mode="on_minus_off")
-    assert out.shape == (2, 1, 2) and out.dtype == np.float32
-    np.testing.assert_array_equal(out[1], [[2.0, -6.0]])
+    assert out.shape == (2, 1, 1, 2) and out.dtype == np.float32
+    np.testing.assert_array_equal(out[1], [[[2.0, -6.0]]])
     before = rep.copy()
     to_single_channel(rep)
     np.testing.assert_array_equal(rep, before)
@@ -135,6 +136,9 @@ def test_normalize_to_uint8():
     signed = normalize_to_uint8(np.array([[-2.0, 0.0, 2.0, np.nan]]), clip_percentile=100)
     np.testing.assert_array_equal(signed, [[0, 128, 255, 0]])
     assert normalize_to_uint8(np.zeros((2, 3, 3))).shape == (2, 3, 3)
+    batch = normalize_to_uint8(np.stack([img, 2 * img])[:, None], clip_percentile=100)  # [N, 1, H, W], per frame
+    assert batch.shape == (2, 1, 1, 5)
+    np.testing.assert_array_equal(batch[1, 0], [[0, 3, 5, 10, 255]])
     assert not normalize_to_uint8(np.zeros((3, 3))).any()
     with pytest.raises(ShapeError):
         normalize_to_uint8(np.zeros(5))

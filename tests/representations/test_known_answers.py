@@ -138,8 +138,10 @@ def test_bins_are_half_open_and_end_at_times():
     np.testing.assert_array_equal(c[0, 1, 0, :3], [1, 1, 0])  # t == 200 is the next bin's
     np.testing.assert_array_equal(c[1, 1, 0, :3], [0, 0, 1])
     assert c[2].sum() == 0  # [0, 100): t == 100 excluded
-    scalar = count_image(s, times_us=200, window_us=100)
-    assert scalar.shape == (1, 2, H, W)
+    scalar = count_image(s, times_us=200, window_us=100)  # a scalar time never adds a leading axis
+    assert scalar.shape == (2, H, W)
+    np.testing.assert_array_equal(scalar, c[0])
+    assert count_image(s, times_us=[200], window_us=100).shape == (1, 2, H, W)
 
 
 EMPTY_CASES = [
@@ -181,3 +183,15 @@ def test_blinking_dots_fire_three_on_three_off(slanted_pair):
     assert (stack[0][dots] == -1).all()
     img = paper_image(left, normalize=False)
     assert (img[2][dots] == 1).all() and (img[0][dots] == 0).all()
+
+
+SCALAR_CASES = EMPTY_CASES + [(paper_image, {}, 3, None), (surface_of_active_events, {}, 2, None),
+                              (event_stack, {"num_stacks": 4, "num_events": 2}, 4, None)]
+
+
+@pytest.mark.parametrize("func, kwargs, channels, _", SCALAR_CASES)
+def test_a_scalar_time_never_adds_a_leading_axis(func, kwargs, channels, _):
+    scalar = func(TINY, times_us=45, window_us=30, **kwargs)
+    listed = func(TINY, times_us=[45], window_us=30, **kwargs)
+    assert scalar.shape == (channels, H, W) and listed.shape == (1, channels, H, W)
+    np.testing.assert_array_equal(scalar, listed[0])

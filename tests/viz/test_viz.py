@@ -110,6 +110,11 @@ def test_panel_layout_titles_and_png(tmp_path):
     path = save_panel(tmp_path / "panel.png", [{"image": a, "title": "x"}, c], ncols=1)
     back = cv2.imread(str(path))[..., ::-1]
     np.testing.assert_array_equal(back, make_panel([{"image": a, "title": "x"}, c], ncols=1))
+    # a [1, H, W] grey image (to_single_channel's layout) is the same tile as its [H, W] plane
+    grey = np.full((6, 4), 200, dtype=np.uint8)
+    np.testing.assert_array_equal(make_panel([grey[None]], pad_px=0), make_panel([grey], pad_px=0))
+    with pytest.raises(ShapeError, match=r"\[1, H, W\] grey"):
+        make_panel([np.zeros((2, 4, 4), np.uint8)])
     with pytest.raises(ShapeError, match="'image' key"):
         make_panel([{"title": "no image"}])
     with pytest.raises(ShapeError, match="at least one"):
