@@ -64,7 +64,7 @@ def matching_check(model="activeeventnet", *, weights=None, height: int = 128, w
         pairs = [(decode_paper_codes(left), decode_paper_codes(r)) for r in (right, other)]
         if bins == 1:
             pairs = [(a[0], b[0]) for a, b in pairs]
-        pred, swapped = (predict(a, b, model=net, precision=precision) for a, b in pairs)
+        pred, swapped = (predict(a.numpy(), b.numpy(), model=net, precision=precision) for a, b in pairs)
         ys, xs = np.nonzero(left[-1] > 0)
         inside = xs - gt[ys, xs] >= 0
         ys, xs = ys[inside], xs[inside]

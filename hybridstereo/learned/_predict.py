@@ -220,7 +220,7 @@ def _pad_hints(x, num_disp):
     return out
 
 
-def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "auto", device="cpu",
+def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "auto", device=None,
             times_us=None, window_us: int | None = None, max_disp: int | None = None,
             return_confidence: bool = False, batch_size: int = 4, hints=None, hint_confidence=None,
             guidance=None, frames_left=None, frames_right=None, frame_times_us=None):
@@ -243,7 +243,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         :class:`~hybridstereo.UnsupportedPrecisionError` on a CPU without bf16 convolutions);
         ``"auto"``: bf16 where the CPU has AMX-BF16 (or the CUDA device supports bf16), else fp32
         (:func:`hybridstereo.resolve_precision`).
-    device : str or torch.device
+    device : str or torch.device, optional
+        Where the network runs; default the device of a ``left`` tensor, else ``"cpu"``.
     times_us : int or array of int, optional
         Label times (µs) the bins end at (DESIGN §2); one map per entry. ActiveEventNet+ uses the
         T bins ending at ``t, t − window_us, …`` (causal) or centred on ``t`` (``window="centred"``).
@@ -275,13 +276,18 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
 
     Returns
     -------
-    disparity : ndarray, shape (B, H, W) or (H, W), float32
-        ``(H, W)`` for an unbatched input or a scalar ``times_us``.
-    confidence : ndarray, same shape, float32
+    disparity : ndarray or Tensor, shape (B, H, W) or (H, W), float32
+        ``(H, W)`` for an unbatched input or a scalar ``times_us``. The type follows the input
+        (kornia's habit): a ``left`` tensor gives a tensor on ``left``'s device, NumPy arrays and
+        event streams give NumPy.
+    confidence : ndarray or Tensor, same shape and type, float32
         Only with ``return_confidence=True``.
     """
     if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
         raise ModelSettingsError(f"batch_size must be a positive integer, got {batch_size!r}")
+    tensor_in = isinstance(left, torch.Tensor)
+    if device is None:
+        device = left.device if tensor_in else "cpu"
     check_device(device)
     if precision not in PRECISIONS:
         raise ModelSettingsError(f"precision must be one of {PRECISIONS}, got {precision!r}")
@@ -342,8 +348,13 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
                 disparities.append(disp[:, top:, :width].float().cpu())
     finally:
         net.train(was_training)
-    disparity = torch.cat(disparities).numpy().astype(np.float32, copy=False)
-    confidence = torch.cat(confidences).numpy().astype(np.float32, copy=False) if return_confidence else None
+    outputs = [torch.cat(disparities)] + ([torch.cat(confidences)] if return_confidence else [])
+    if tensor_in:  # tensor in, tensor out, on the input's device
+        outputs = [o.to(left.device) for o in outputs]
+    else:
+        outputs = [o.numpy().astype(np.float32, copy=False) for o in outputs]
+    disparity = outputs[0]
+    confidence = outputs[1] if return_confidence else None
     if not batched:
         disparity = disparity[0]
         confidence = confidence[0] if return_confidence else None

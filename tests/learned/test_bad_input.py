@@ -42,7 +42,7 @@ def test_batch_size(tiny_net, batch_size):
         predict(left, right, model=tiny_net, precision="fp32", batch_size=batch_size)
 
 
-@pytest.mark.parametrize("device", ["gpu", "", 42, None, "meta", "CPU"] + ([] if torch.cuda.is_available() else ["cuda"]))
+@pytest.mark.parametrize("device", ["gpu", "", 42, "meta", "CPU"] + ([] if torch.cuda.is_available() else ["cuda"]))
 def test_bad_or_unavailable_device(tiny_net, device):
     left, right = small_pair()
     with pytest.raises(ModelSettingsError, match="device"):

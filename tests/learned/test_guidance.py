@@ -160,7 +160,7 @@ def test_predict_with_hints_pads_them_and_matches_the_model(net):
     hints[0, 20:40, 30:90] = 16.0
     conf = np.where(np.isfinite(hints), 0.9, np.nan).astype(np.float32)
     hints_before = hints.copy()
-    out = predict(left, right, model=net, hints=hints, hint_confidence=conf)
+    out = predict(left.numpy(), right.numpy(), model=net, hints=hints, hint_confidence=conf)
     assert out.shape == (1, 60, 120) and out.dtype == np.float32
     assert np.array_equal(hints, hints_before, equal_nan=True)  # the caller's array is not changed
     padded = torch.full((1, 64, 128), float("nan"))
@@ -172,8 +172,8 @@ def test_predict_with_hints_pads_them_and_matches_the_model(net):
     with torch.no_grad():
         expected = net(lp, rp, hints=padded, hint_confidence=pconf)[:, 4:, :120]
     assert np.allclose(out, expected.numpy(), atol=1e-6)
-    assert not np.allclose(out, predict(left, right, model=net))
-    single = predict(left[0], right[0], model=net, hints=hints[0], hint_confidence=conf[0])
+    assert not np.allclose(out, predict(left.numpy(), right.numpy(), model=net))
+    single = predict(left[0].numpy(), right[0].numpy(), model=net, hints=hints[0], hint_confidence=conf[0])
     assert single.shape == (60, 120) and np.allclose(single, out[0], atol=1e-6)
 
 

@@ -24,12 +24,27 @@ def tiny_net():
 
 def test_predict_ready_tensors_shapes_and_dtype(tiny_net):
     left, right = small_pair(batch=2)
-    out = predict(left, right, model=tiny_net)
-    assert out.shape == (2, 64, 128) and out.dtype == np.float32
+    out = predict(left.numpy(), right.numpy(), model=tiny_net)
+    assert isinstance(out, np.ndarray) and out.shape == (2, 64, 128) and out.dtype == np.float32
     with torch.no_grad():
         assert np.allclose(out, tiny_net(left, right).numpy(), atol=1e-6)
     single = predict(left[0].numpy(), right[0].numpy(), model=tiny_net)
     assert single.shape == (64, 128) and np.allclose(single, out[0], atol=1e-6)
+
+
+def test_predict_tensor_in_tensor_out_on_the_input_device(tiny_net, device):
+    """kornia's habit: a tensor gives a tensor on its device (the network runs there); NumPy gives NumPy."""
+    left, right = (x.to(device) for x in small_pair(batch=2))
+    out, conf = predict(left, right, model=tiny_net, return_confidence=True, precision="fp32")
+    assert isinstance(out, torch.Tensor) and isinstance(conf, torch.Tensor)
+    assert out.device == left.device and conf.device == left.device and out.dtype == torch.float32
+    assert out.shape == conf.shape == (2, 64, 128)
+    as_numpy = predict(left.cpu().numpy(), right.cpu().numpy(), model=tiny_net, precision="fp32",
+                       device=left.device)
+    assert isinstance(as_numpy, np.ndarray)
+    np.testing.assert_allclose(out.cpu().numpy(), as_numpy, atol=1e-5)
+    single = predict(left[0], right[0], model=tiny_net, precision="fp32")
+    assert isinstance(single, torch.Tensor) and single.shape == (64, 128)
 
 
 def test_predict_pads_and_crops_back(tiny_net):
