@@ -26,7 +26,6 @@ from ._errors import RecordingError, StorageError, where
 from ._recording import (CameraSource, Recording, check_sensor_size, check_time_base, resolve_sensor_size,
                          validate_events, validate_fields)
 
-_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 _UINT32_SPAN = 2**32
 #: Events per HDF5 chunk of the writer: small enough that a 50 ms window decompresses little.
 DEFAULT_CHUNK_EVENTS = 1 << 16
@@ -49,19 +48,13 @@ def _h5py():
 
 
 def check_hdf5_header(path) -> None:
-    """Raise :class:`RecordingError` unless ``path`` is a regular file with an HDF5 superblock signature."""
+    """Raise :class:`RecordingError` unless ``path`` is a regular file that HDF5 itself recognises
+    (``h5py.is_hdf5``: the superblock signature at offset 0 or after a user block)."""
     p = Path(path)
     if not p.is_file():
         raise RecordingError(f"{where(path)}no such file")
-    size = p.stat().st_size
-    with open(p, "rb") as fh:
-        offset = 0
-        while offset + 8 <= size and offset <= 1 << 20:
-            fh.seek(offset)
-            if fh.read(8) == _HDF5_SIGNATURE:
-                return
-            offset = 512 if offset == 0 else offset * 2
-    raise RecordingError(f"{where(path)}not an HDF5 file (no HDF5 signature found; {size} bytes)")
+    if not _h5py().is_hdf5(str(p)):
+        raise RecordingError(f"{where(path)}not an HDF5 file (no HDF5 superblock; {p.stat().st_size} bytes)")
 
 
 def open_h5_file(path):

@@ -36,7 +36,7 @@ def _sniff_file(path: Path) -> str | None:
     for magic, fmt in _MAGIC:
         if head.startswith(magic):
             return fmt
-    if head[:8] != b"\x89HDF\r\n\x1a\n" and path.stat().st_size > 512:
+    if path.stat().st_size > 512:
         from ._h5 import check_hdf5_header
 
         try:

@@ -7,14 +7,17 @@ sets the time base: absolute time = t + N µs), then one event a line as ``t x y
 point or exponent are seconds, integer ones microseconds (nanoseconds above 10¹⁷);
 the unit found is reported as ``Recording.t_unit``. Polarity 0/1 or -1/+1.
 
-``.npy``: a structured array with fields x, y, t, p (aliases ``ts``/``timestamp``,
-``polarity``), or a 2-D ``[N, 4]`` array with ``columns`` naming its columns.
+``.npy``: a structured array with fields x, y, t, p in any layout — ours (the 16-byte record, or
+the packed 13-byte one of hybridstereo ≤ 0.1), dv-processing's ``timestamp``/``polarity``,
+faery's ``on`` … (:data:`~hybridstereo.events.FIELD_ALIASES`) — or a 2-D ``[N, 4]`` array with
+``columns`` naming its columns.
 ``.npz``: arrays ``x, y, t, p`` (one camera) or ``<camera>/x`` … (several), with
 optional ``width``/``height`` (or ``<camera>/width`` …) and ``t_offset_us``.
 """
 
 from __future__ import annotations
 
+import io
 import re
 import tokenize
 import zipfile
@@ -25,12 +28,10 @@ from typing import Mapping
 import numpy as np
 
 from .._atomic import atomic_output
-from ..events import EVENT_DTYPE, EventStream
+from ..events import EVENT_DTYPE, FIELD_ALIASES, EventFormatError, EventStream, structured_fields
 from ._errors import RecordingError, StorageError, where
 from ._recording import ArraySource, Recording, resolve_sensor_size
 
-_FIELD_ALIASES = {"x": "x", "y": "y", "t": "t", "ts": "t", "timestamp": "t", "timestamps": "t", "time": "t",
-                  "p": "p", "pol": "p", "polarity": "p", "polarities": "p"}
 _NS_THRESHOLD = 10**17
 _INT64_MAX = 2**63 - 1
 _OFFSET_COMMENT = re.compile(r"#\s*t_offset_us\s*[:=]?\s*([-+]?\d+)\s*$")
@@ -155,8 +156,8 @@ def read_text_recording(path, *, sensor_size=None, t_unit: str | None = None, co
             continue
         toks = _split(line)
         lowered = [t.lower() for t in toks]
-        if all(t in _FIELD_ALIASES for t in lowered):
-            fields = [_FIELD_ALIASES[t] for t in lowered]
+        if all(t in FIELD_ALIASES for t in lowered):
+            fields = [FIELD_ALIASES[t] for t in lowered]
             if sorted(fields) != ["p", "t", "x", "y"]:
                 raise RecordingError(f"{where(path)}line {k + 1}: header {toks} must name t, x, y and p once each")
             order = order or "".join(fields)
@@ -175,26 +176,8 @@ def read_text_recording(path, *, sensor_size=None, t_unit: str | None = None, co
     if sorted(order) != ["p", "t", "x", "y"]:
         raise RecordingError(f"columns must be a permutation of 'txyp', got {order!r}")
     body = lines[first_data:] if first_data is not None else []
-    rows = [ln for ln in body if ln.strip() and not ln.lstrip().startswith(("#", "%"))]
-    if rows and "," in rows[0]:
-        rows = [ln.replace(",", " ") for ln in rows]
-    try:
-        table = np.loadtxt(rows, dtype=str, ndmin=2) if rows else np.empty((0, 4), dtype=str)
-    except ValueError as exc:
-        raise RecordingError(f"{where(path)}rows do not all have the same number of columns: {exc}") from None
-    if table.shape[1] != 4:
-        raise RecordingError(f"{where(path)}expected 4 columns (t x y p), found {table.shape[1]}")
-    col = {c: table[:, i] for i, c in enumerate(order)}
-    try:
-        t_str = col["t"]
-        is_float = bool(np.char.find(t_str, ".").max(initial=-1) >= 0 or
-                        np.char.find(np.char.lower(t_str), "e").max(initial=-1) >= 0)
-        t_raw = t_str.astype(np.float64) if is_float else t_str.astype(np.int64)
-        x, y = col["x"].astype(np.float64), col["y"].astype(np.float64)
-        p = col["p"].astype(np.float64)
-    except (ValueError, OverflowError) as exc:
-        bad_row = _first_bad_row(table)
-        raise RecordingError(f"{where(path)}non-numeric value in data row {bad_row}: {exc}") from None
+    col, is_float = _parse_rows(body, order, path)
+    t_raw, x, y, p = col["t"], col["x"], col["y"], col["p"]
     unit = t_unit or _detect_unit(t_raw, is_float)
     events = _build_events(x, y, _to_us(t_raw, unit, path), p, path, camera)
     width, height = resolve_sensor_size(path, stored, sensor_size, _guess([events]),
@@ -203,13 +186,47 @@ def read_text_recording(path, *, sensor_size=None, t_unit: str | None = None, co
     return FileRecording(path, [src], format="text", t_unit=unit)
 
 
-def _first_bad_row(table) -> int:
-    for i, row in enumerate(table):
+def _load_numbers(text: str, dtype, path, usecols=None) -> np.ndarray:
+    """``np.loadtxt`` of whitespace-separated numbers (its C parser); errors name the data row."""
+    try:
+        return np.loadtxt(io.StringIO(text), dtype=dtype, ndmin=2, comments=("#", "%"), usecols=usecols)
+    except ValueError as exc:
+        msg = str(exc)
+        if "number of columns changed" in msg:
+            raise RecordingError(f"{where(path)}rows do not all have the same number of columns: {msg}") from None
+        raise RecordingError(f"{where(path)}non-numeric value in a data row: {msg} (rows counted from 0 after the "
+                             "header lines)") from None
+
+
+def _parse_rows(body: list[str], order: str, path) -> tuple[dict[str, np.ndarray], bool]:
+    """The columns of the data lines as numbers: ``{"t", "x", "y", "p": ndarray}`` and whether t is fractional.
+
+    All-integer files (the common case: µs or ns) are parsed once as int64, exactly; when some value is
+    not an integer, t is parsed as int64 if it can be (else float64: seconds, as a decimal point or an
+    exponent says) and x, y, p as float64 (integral values are checked later).
+    """
+    text = "\n".join(body)
+    if "," in text or ";" in text:
+        text = text.replace(",", " ").replace(";", " ")
+    if not text.strip():
+        return {c: np.empty(0, np.int64) for c in "txyp"}, False
+    try:
+        table = np.loadtxt(io.StringIO(text), dtype=np.int64, ndmin=2, comments=("#", "%"))
+        is_float = False
+    except ValueError:
+        table = _load_numbers(text, np.float64, path)
+        is_float = None
+    if table.shape[1] != 4:
+        raise RecordingError(f"{where(path)}expected 4 columns (t x y p), found {table.shape[1]}")
+    col = {c: table[:, i] for i, c in enumerate(order)}
+    if is_float is None:  # some value is no integer: is it t (seconds) or another column?
         try:
-            [float(v) for v in row]
+            col["t"] = np.loadtxt(io.StringIO(text), dtype=np.int64, ndmin=1, comments=("#", "%"),
+                                  usecols=order.index("t"))
+            is_float = False
         except ValueError:
-            return i
-    return -1
+            is_float = True
+    return col, is_float
 
 
 def write_text(path, stream: EventStream, *, t_unit: str = "us", header: bool = True, delimiter: str = " ",
@@ -251,16 +268,11 @@ def write_text(path, stream: EventStream, *, t_unit: str = "us", header: bool = 
 
 # ---------------------------------------------------------------------------------------- npy / npz
 def _fields_of(arr: np.ndarray, path, columns: str | None):
-    if arr.dtype.names:
-        found = {}
-        for name in arr.dtype.names:
-            key = _FIELD_ALIASES.get(name.lower())
-            if key is not None and key not in found:
-                found[key] = arr[name]
-        missing = [k for k in "xytp" if k not in found]
-        if missing:
-            raise RecordingError(f"{where(path)}structured array lacks fields {missing} (has {list(arr.dtype.names)})")
-        return found
+    if arr.dtype.names:  # any layout, ours (old packed or aligned) or another library's field names
+        try:
+            return structured_fields(arr, str(path))
+        except EventFormatError as exc:
+            raise RecordingError(str(exc)) from None
     if arr.ndim == 2 and arr.shape[1] == 4:
         order = columns or "txyp"
         if sorted(order) != ["p", "t", "x", "y"]:
