@@ -106,7 +106,11 @@ def write_cam_to_cam(calib: StereoCalibration, path) -> None:
     header = ("# hybridstereo StereoCalibration, DSEC cam_to_cam.yaml layout.\n"
               "# cam0 = left (reference), cam1 = right; X_cam1 = T_10 X_cam0 (metres);\n"
               "# camRect*/R_rect*/cams_01: rectification (OpenCV P1/P2, R1/R2, Q).\n")
-    text = header + yaml.safe_dump(doc, default_flow_style=None, sort_keys=True)
+    class _PlainDumper(yaml.SafeDumper):  # repeated values (the resolution) written out, not as &id001 anchors
+        def ignore_aliases(self, data):
+            return True
+
+    text = header + yaml.dump(doc, Dumper=_PlainDumper, default_flow_style=None, sort_keys=True)
     with atomic_output(path, overwrite=True) as tmp:  # replaced whole, never left half-written
         tmp.write_text(text)
 

@@ -18,6 +18,8 @@ def test_cam_to_cam_round_trip(tmp_path, model):
     c.to_yaml(path)
     text = path.read_text()
     assert text.startswith("# hybridstereo") and "cam0 = left" in text
+    assert "&id" not in text and "*id" not in text  # the shared resolution is written out, no YAML anchors
+    assert text.count("resolution: [346, 260]") == 4
     doc = yaml.safe_load(text)
     assert set(doc) == {"intrinsics", "extrinsics", "disparity_to_depth"}
     assert set(doc["intrinsics"]) == {"cam0", "cam1", "camRect0", "camRect1"}
