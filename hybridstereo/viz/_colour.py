@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,38 @@ def _colour(name: str, value) -> np.ndarray:
     return c.astype(np.uint8)
 
 
+#: Colour maps read from OpenCV's built-in tables (``cv2.applyColorMap``), which equal matplotlib's
+#: 256-entry tables of the same name exactly (tests compare them); other names fall back to matplotlib.
+OPENCV_COLOUR_MAPS = ("cividis", "inferno", "magma", "plasma", "turbo", "viridis")
+
+
+@lru_cache(maxsize=16)
+def colour_table(cmap: str) -> np.ndarray:
+    """The 256-entry RGB table of a colour map, uint8 ``[256, 3]`` (read-only).
+
+    The maps of :data:`OPENCV_COLOUR_MAPS` come from OpenCV without importing matplotlib; any other
+    matplotlib name is looked up in matplotlib (imported then).
+    """
+    if not isinstance(cmap, str):
+        raise ShapeError(f"cmap: expected a colour-map name, found {cmap!r}")
+    if cmap in OPENCV_COLOUR_MAPS:
+        import cv2
+
+        grey = np.arange(256, dtype=np.uint8)[None]
+        lut = np.ascontiguousarray(cv2.applyColorMap(grey, getattr(cv2, f"COLORMAP_{cmap.upper()}"))[0, :, ::-1])
+    else:
+        import matplotlib
+
+        try:
+            cm = matplotlib.colormaps[cmap]
+        except KeyError as exc:
+            raise ShapeError(f"cmap: unknown colour map {cmap!r} (OpenCV's {OPENCV_COLOUR_MAPS} or a matplotlib "
+                             "name)") from exc
+        lut = (np.asarray(cm(np.linspace(0.0, 1.0, 256)))[:, :3] * 255.0 + 0.5).astype(np.uint8)
+    lut.flags.writeable = False
+    return lut
+
+
 def _image2d(name: str, a) -> np.ndarray:
     arr = np.asarray(a)
     if arr.ndim != 2 or arr.dtype.kind not in "fiub":
@@ -52,7 +85,8 @@ def colorize_disparity(disp, *, max_disp: float, min_disp: float = 0.0, cmap: st
     max_disp, min_disp : float
         Range mapped onto the colour map; values outside are clipped.
     cmap : str
-        A matplotlib colour-map name.
+        A colour-map name: OpenCV's tables for :data:`OPENCV_COLOUR_MAPS` (no matplotlib import),
+        else matplotlib's.
     invalid_colour : (int, int, int)
         RGB of invalid pixels (black by default).
 
@@ -67,16 +101,10 @@ def colorize_disparity(disp, *, max_disp: float, min_disp: float = 0.0, cmap: st
     >>> img.shape, img[0, 1].tolist()
     ((1, 3, 3), [0, 0, 0])
     """
-    import matplotlib
-
     d = _image2d("disp", disp)
     if not np.isfinite(max_disp) or not np.isfinite(min_disp) or not max_disp > min_disp:
         raise ShapeError(f"need finite min_disp < max_disp, got min_disp={min_disp!r}, max_disp={max_disp!r}")
-    try:
-        cm = matplotlib.colormaps[cmap]
-    except KeyError as exc:
-        raise ShapeError(f"cmap: unknown matplotlib colour map {cmap!r}") from exc
-    lut = (np.asarray(cm(np.linspace(0.0, 1.0, 256)))[:, :3] * 255.0 + 0.5).astype(np.uint8)
+    lut = colour_table(cmap)
     valid = np.isfinite(d)
     idx = np.zeros(d.shape, dtype=np.intp)
     scaled = (np.clip(d[valid], min_disp, max_disp) - min_disp) / (max_disp - min_disp)

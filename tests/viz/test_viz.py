@@ -10,6 +10,8 @@ from hybridstereo.viz import (
     KITTI_ERROR_BINS,
     colorize_disparity,
     colorize_events,
+    OPENCV_COLOUR_MAPS,
+    colour_table,
     error_map,
     make_panel,
     save_panel,
@@ -36,7 +38,7 @@ def test_disparity_fixed_range_and_invalid_black():
 def test_disparity_arguments():
     with pytest.raises(ShapeError, match="min_disp < max_disp"):
         colorize_disparity(np.zeros((2, 2)), max_disp=0.0)
-    with pytest.raises(ShapeError, match="unknown matplotlib colour map"):
+    with pytest.raises(ShapeError, match="unknown colour map"):
         colorize_disparity(np.zeros((2, 2)), max_disp=10.0, cmap="no-such-map")
     with pytest.raises(ShapeError, match=r"\[H, W\]"):
         colorize_disparity(np.zeros((2, 2, 2)), max_disp=10.0)
@@ -140,3 +142,22 @@ def test_colorbar_top_is_max_and_bottom_min():
     assert (bar[:, 10:] != 255).any()  # tick labels drawn
     with pytest.raises(ShapeError, match="height_px"):
         colorbar(max_disp=10.0, height_px=4)
+
+
+@pytest.mark.parametrize("name", OPENCV_COLOUR_MAPS)
+def test_opencv_colour_tables_equal_matplotlib(name):
+    expected = (np.asarray(matplotlib.colormaps[name](np.linspace(0, 1, 256)))[:, :3] * 255 + 0.5).astype(np.uint8)
+    np.testing.assert_array_equal(colour_table(name), expected)
+
+
+def test_default_colour_map_does_not_import_matplotlib():
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from hybridstereo.viz import colorize_disparity, colorbar\n"
+            "colorize_disparity(np.zeros((2, 2)), max_disp=4.0); colorbar(max_disp=4.0)\n"
+            "print('matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+    assert colour_table("jet").shape == (256, 3)  # other names: matplotlib's table
