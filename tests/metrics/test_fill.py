@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hybridstereo import ShapeError
-from hybridstereo.metrics import fill_background, fill_nearest, oracle_constant
+from hybridstereo.metrics import fill_background, fill_guided, fill_nearest, oracle_constant
 
 NAN = np.nan
 
@@ -37,3 +37,22 @@ def test_oracle_constant_is_the_median_of_valid_gt():
     assert np.isnan(oracle_constant(np.zeros((2, 2))))
     with pytest.raises(ShapeError, match="one disparity map"):
         fill_nearest(np.zeros((1, 2, 2)))
+
+
+def test_guided_fill_stops_at_the_guide_edge_where_nearest_does_not():
+    h, w, edge = 40, 100, 46
+    gt = np.where(np.arange(w) < edge, 10.0, 30.0)[None].repeat(h, 0).astype(np.float32)
+    guide = np.where(np.arange(w) < edge, 40, 200)[None].repeat(h, 0).astype(np.uint8)  # the object's edge
+    d = gt.copy()
+    d[:, 38:62] = np.nan  # a hole across the edge, off-centre: nearest fills columns 46-49 from the left
+    holes = np.isnan(d)
+    guided = fill_guided(d, guide)
+    assert np.isfinite(guided).all() and np.array_equal(guided[~holes], d[~holes])
+    assert np.abs(guided - gt)[holes].max() < 0.01
+    assert np.abs(fill_nearest(d) - gt)[holes].max() == 20.0  # the nearest answer is on the wrong side
+    assert np.array_equal(fill_guided(gt, guide), gt)
+    assert np.isnan(fill_guided(np.full((4, 4), NAN), np.zeros((4, 4), np.uint8))).all()
+    with pytest.raises(ShapeError, match="guide"):
+        fill_guided(d, guide.astype(np.float32))
+    with pytest.raises(ShapeError, match="smoothness"):
+        fill_guided(d, guide, smoothness=0)
