@@ -145,10 +145,10 @@ def pad_for_network(x: torch.Tensor, num_disp: int) -> tuple[torch.Tensor, int]:
     return F.pad(x, (0, new_w - width, top, 0)), top
 
 
-def _hint_inputs(hints, hint_confidence, n: int, size, batched: bool):
+def _hint_inputs(hints, hint_confidence, n: int, shape, batched: bool):
     """Hints / confidence as float32 tensors ``[N, H, W]`` matching the inputs (None stays None)."""
     layout = "[N, H, W]" if batched else "[H, W]"
-    expected = (n, *size) if batched else tuple(size)
+    expected = (n, *shape) if batched else tuple(shape)
     if hints is None and hint_confidence is not None:
         raise ShapeError("hint_confidence: given without hints")
     out = []
@@ -166,7 +166,7 @@ def _hint_inputs(hints, hint_confidence, n: int, size, batched: bool):
     return out
 
 
-def _frame_inputs(net, frames_left, frames_right, frame_times_us, times_us, n: int, size):
+def _frame_inputs(net, frames_left, frames_right, frame_times_us, times_us, n: int, shape):
     """Frame pairs and ages for each of the ``n`` output maps: ``(left, right, age_us)`` or None.
 
     With label times, each map takes the newest frame at or before its time (age = label − frame
@@ -187,8 +187,8 @@ def _frame_inputs(net, frames_left, frames_right, frame_times_us, times_us, n: i
     if fl.shape != fr.shape:
         raise ShapeError(f"frames_left and frames_right must have the same shape, found {tuple(fl.shape)} and "
                          f"{tuple(fr.shape)}")
-    if tuple(fl.shape[-2:]) != tuple(size):
-        raise ShapeError(f"frames_left: frames of {tuple(fl.shape[-2:])} for events of {tuple(size)} (H, W)")
+    if tuple(fl.shape[-2:]) != tuple(shape):
+        raise ShapeError(f"frames_left: frames of {tuple(fl.shape[-2:])} for events of {tuple(shape)} (H, W)")
     if times_us is None:
         if frame_times_us is not None:
             raise ShapeError("frame_times_us: only meaningful with event streams and times_us")
