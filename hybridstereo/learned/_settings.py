@@ -127,3 +127,65 @@ class ActiveEventNetPlusSettings(ActiveEventNetSettings):
     def reference_bin(self) -> int:
         """Index of the bin the label belongs to: the last (causal) or the middle (centred)."""
         return self.num_bins - 1 if self.window == "causal" else self.num_bins // 2
+
+
+@dataclass(frozen=True)
+class ActiveEventNetPlusSeededSettings:
+    """Settings of :class:`~hybridstereo.learned.ActiveEventNetPlusSeeded` (the classical-seeded network).
+
+    Attributes
+    ----------
+    max_disp : int
+        Full search range (px; a multiple of 4): the coarse search where no seed is near.
+    in_channels : int
+        Channels of the input representation (3 for the paper's event image).
+    num_bins : int
+        T, time bins per prediction (the last is the label's).
+    temporal_cell : str
+        Cell fusing the T bands (see ``_temporal``).
+    band_px : int
+        Half-width of the band searched around the centre (px): ``2·band_px + 1`` disparities 1 px apart.
+    near_px : float
+        A 1/4-resolution cell whose nearest seed is at most this far (px) is searched around the filled
+        seed; farther cells around the coarse full-range estimate.
+    groups : int
+        Groups of the group-wise band correlation (divides ``feature_channels``).
+    feature_channels : int
+    hidden_channels : int
+        Width of the temporal cell.
+    """
+
+    max_disp: int = 96
+    in_channels: int = 3
+    num_bins: int = 3
+    temporal_cell: str = "etc"
+    band_px: int = 4
+    near_px: float = 8.0
+    groups: int = 4
+    feature_channels: int = 32
+    hidden_channels: int = 24
+
+    def __post_init__(self):
+        _positive_int("max_disp", self.max_disp, minimum=4, maximum=MAX_DISP_LIMIT)
+        if self.max_disp % 4:
+            raise ModelSettingsError(f"max_disp must be a multiple of 4, got {self.max_disp}")
+        _positive_int("in_channels", self.in_channels, maximum=MAX_CHANNELS)
+        _positive_int("num_bins", self.num_bins, maximum=MAX_BINS)
+        _choice("temporal_cell", self.temporal_cell, TEMPORAL_CELLS)
+        _positive_int("band_px", self.band_px, maximum=64)
+        if not (isinstance(self.near_px, (int, float)) and 0 <= self.near_px <= MAX_DISP_LIMIT):
+            raise ModelSettingsError(f"near_px must be a number in [0, {MAX_DISP_LIMIT}], got {self.near_px!r}")
+        _positive_int("groups", self.groups, maximum=MAX_CHANNELS)
+        _positive_int("feature_channels", self.feature_channels, maximum=MAX_CHANNELS)
+        if self.feature_channels % self.groups:
+            raise ModelSettingsError(f"groups ({self.groups}) must divide feature_channels ({self.feature_channels})")
+        _positive_int("hidden_channels", self.hidden_channels, maximum=MAX_CHANNELS)
+
+    @property
+    def num_disp(self) -> int:
+        """max_disp / 4, the planes of the coarse 1/4-resolution search."""
+        return self.max_disp // 4
+
+    @property
+    def hidden(self) -> int:
+        return self.hidden_channels

@@ -1,0 +1,110 @@
+"""The classical-seeded network: known answers of its parts, its zero-residual start, and that it learns."""
+
+import numpy as np
+import pytest
+import torch
+from scipy import ndimage
+
+from hybridstereo import ShapeError
+from hybridstereo.learned import ActiveEventNetPlusSeeded, ActiveEventNetPlusSeededSettings, ModelSettingsError
+from hybridstereo.learned._curriculum import CurriculumSettings, render_pair
+from hybridstereo.learned._data import decode_paper_codes
+from hybridstereo.learned._seeded import band_correlation, fill_seed
+from hybridstereo.metrics import fill_nearest
+
+H, W = 64, 128
+
+
+def _seeds(batch=2, seed=0):
+    rng = np.random.default_rng(seed)
+    values = np.full((batch, H, W), np.nan, np.float32)
+    for b in range(batch):
+        ys, xs = rng.integers(0, H, 60), rng.integers(0, W, 60)
+        values[b, ys, xs] = rng.uniform(1, 40, 60)
+    return torch.from_numpy(values)
+
+
+def test_fill_seed_is_nearest_fill_with_its_distance():
+    seed = _seeds()
+    filled, distance = fill_seed(seed)
+    for b in range(2):
+        np.testing.assert_array_equal(filled[b].numpy(), fill_nearest(seed[b].numpy()))
+        np.testing.assert_allclose(distance[b].numpy(), ndimage.distance_transform_edt(~np.isfinite(seed[b].numpy())),
+                                   rtol=1e-6)
+    empty, far = fill_seed(torch.full((1, 8, 8), float("nan")))
+    assert torch.isnan(empty).all() and torch.isinf(far).all()
+
+
+def test_band_correlation_peaks_at_the_true_disparity():
+    torch.manual_seed(0)
+    left = torch.randn(1, 8, 16, 40)
+    shift_q = 3  # 1/4-resolution columns, i.e. a disparity of 12 px
+    right = torch.zeros_like(left)
+    right[..., :-shift_q] = left[..., shift_q:]  # right(x − 3) = left(x)
+    offsets = torch.arange(-4, 5, dtype=torch.float32)  # px
+    centre = torch.full((1, 1, 16, 40), 10.0)  # the true disparity is centre + 2 px
+    band = band_correlation(left, right, centre, offsets, groups=2).reshape(1, 2, 9, 16, 40).mean(1)
+    inner = band[..., 8:]
+    assert (inner.argmax(dim=1) == 6).float().mean() > 0.95  # offset +2 px
+    torch.testing.assert_close(inner[:, 6], (left ** 2).mean(1)[..., 8:])
+
+
+def test_untrained_network_returns_the_filled_seed():
+    torch.manual_seed(1)
+    net = ActiveEventNetPlusSeeded(max_disp=48)
+    left, right = torch.randn(2, 3, 3, H, W), torch.randn(2, 3, 3, H, W)
+    seed = _seeds()
+    filled, _ = fill_seed(seed)
+    for mode in (True, False):
+        net.train(mode)
+        with torch.no_grad():
+            disparity, confidence = net(left, right, seed, torch.rand(2, H, W))
+        torch.testing.assert_close(disparity, filled, rtol=0, atol=0)
+        assert ((confidence > 0) & (confidence < 1)).all()
+    with torch.no_grad():  # no seed at all: the coarse full-range estimate, finite everywhere
+        disparity, _, coarse, _ = net(left, right, torch.full((2, H, W), float("nan")), stages="train")
+    torch.testing.assert_close(disparity, coarse)
+    assert torch.isfinite(disparity).all() and 0 <= disparity.min() and disparity.max() <= 48
+
+
+def test_seeded_network_learns_to_beat_a_noisy_seed():
+    rng = np.random.default_rng(4)
+    settings = CurriculumSettings(max_disp=48, noise_rate=(0.0, 0.0), hot_pixels=False)
+    samples = [render_pair(rng, H, W, num_bins=2, settings=settings) for _ in range(2)]
+    left = torch.stack([decode_paper_codes(s[0]) for s in samples])
+    right = torch.stack([decode_paper_codes(s[1]) for s in samples])
+    gt = torch.from_numpy(np.stack([s[2] for s in samples]))
+    seed = gt + torch.from_numpy(rng.normal(0, 1.5, gt.shape).astype(np.float32))
+    seed[torch.from_numpy(rng.random(gt.shape) < 0.8)] = float("nan")
+    torch.manual_seed(0)
+    net = ActiveEventNetPlusSeeded(max_disp=48, num_bins=2)
+    optimizer = torch.optim.Adam(net.parameters(), lr=2e-3)
+    start = float((fill_seed(seed)[0] - gt).abs().mean())
+    smooth_l1 = torch.nn.functional.smooth_l1_loss
+    for _ in range(80):
+        disparity, _, coarse, band = net(left, right, seed, stages="train")
+        loss = smooth_l1(disparity, gt) + 0.2 * smooth_l1(coarse, gt) + 0.5 * smooth_l1(band, gt)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    net.eval()
+    with torch.no_grad():
+        end = float((net(left, right, seed)[0] - gt).abs().mean())
+    assert end < 0.92 * start, (start, end)  # measured: 1.91 → 1.64 px in 75 steps
+
+
+def test_seeded_network_rejects_bad_input():
+    net = ActiveEventNetPlusSeeded(max_disp=48)
+    pair = torch.zeros(1, 3, 3, H, W)
+    with pytest.raises(ShapeError, match="seed"):
+        net(pair, pair, torch.zeros(1, H, W - 1))
+    with pytest.raises(ShapeError, match="left"):
+        net(pair[:, 0], pair[:, 0], torch.zeros(1, H, W))
+    with pytest.raises(ShapeError, match="multiples of 16"):
+        net(pair[..., :60, :], pair[..., :60, :], torch.zeros(1, 60, W))
+    with pytest.raises(ModelSettingsError, match="stages"):
+        net(pair, pair, torch.zeros(1, H, W), stages="all")
+    with pytest.raises(ModelSettingsError, match="groups"):
+        ActiveEventNetPlusSeededSettings(groups=5)
+    with pytest.raises(ModelSettingsError, match="band_px"):
+        ActiveEventNetPlusSeededSettings(band_px=0)
