@@ -12,8 +12,9 @@ representation is built once for the whole stream (one window), as each peer
 does with the settings shown. Output: one line per method and thread count
 with the median time, million events per second (Mev/s) and its ratio to the
 peer of the same representation, then the issue's bars. Also measured: how the
-kernels should read the 13-byte structured records (directly, as strided field
-views, or after copying the fields).
+kernels should read the 16-byte structured records (directly, as strided field
+views, or after copying the fields); ``benchmarks/record_layout.py`` compares the
+record with the packed 13-byte one it replaced.
 """
 
 from __future__ import annotations

@@ -139,20 +139,22 @@ def read_text_recording(path, *, sensor_size=None, t_unit: str | None = None, co
     path = Path(path)
     try:
         with open(path, "r", encoding="ascii") as fh:
-            lines = fh.read().splitlines()
+            text = fh.read()
     except (UnicodeDecodeError, OSError) as exc:
         raise RecordingError(f"{where(path)}not a readable text file: {exc}") from None
     stored, order, first_data, t_offset = None, columns, None, 0
-    k = 0
-    while k < len(lines):
-        line = lines[k].strip()
+    pos, k = 0, 0
+    while pos < len(text):  # header lines, up to the first data line (whose offset the parse starts at)
+        end = text.find("\n", pos)
+        end = len(text) if end < 0 else end
+        line = text[pos:end].strip()
         if not line or line.startswith("#") or line.startswith("%"):
             m = _OFFSET_COMMENT.match(line)
             if m:
                 t_offset = int(m.group(1))
                 if not -_INT64_MAX - 1 <= t_offset <= _INT64_MAX:
                     raise RecordingError(f"{where(path)}line {k + 1}: t_offset_us {t_offset} does not fit int64 µs")
-            k += 1
+            pos, k = end + 1, k + 1
             continue
         toks = _split(line)
         lowered = [t.lower() for t in toks]
@@ -161,22 +163,21 @@ def read_text_recording(path, *, sensor_size=None, t_unit: str | None = None, co
             if sorted(fields) != ["p", "t", "x", "y"]:
                 raise RecordingError(f"{where(path)}line {k + 1}: header {toks} must name t, x, y and p once each")
             order = order or "".join(fields)
-            k += 1
+            pos, k = end + 1, k + 1
             continue
         if len(toks) == 2 and stored is None and first_data is None:
             try:
                 stored = (int(toks[0]), int(toks[1]))
             except ValueError:
                 raise RecordingError(f"{where(path)}line {k + 1}: expected 'width height', found {line[:60]!r}") from None
-            k += 1
+            pos, k = end + 1, k + 1
             continue
-        first_data = k
+        first_data = pos
         break
     order = order or "txyp"
     if sorted(order) != ["p", "t", "x", "y"]:
         raise RecordingError(f"columns must be a permutation of 'txyp', got {order!r}")
-    body = lines[first_data:] if first_data is not None else []
-    col, is_float = _parse_rows(body, order, path)
+    col, is_float = _parse_rows(text[first_data:] if first_data is not None else "", order, path)
     t_raw, x, y, p = col["t"], col["x"], col["y"], col["p"]
     unit = t_unit or _detect_unit(t_raw, is_float)
     events = _build_events(x, y, _to_us(t_raw, unit, path), p, path, camera)
@@ -189,7 +190,7 @@ def read_text_recording(path, *, sensor_size=None, t_unit: str | None = None, co
 def _load_numbers(text: str, dtype, path, usecols=None) -> np.ndarray:
     """``np.loadtxt`` of whitespace-separated numbers (its C parser); errors name the data row."""
     try:
-        return np.loadtxt(io.StringIO(text), dtype=dtype, ndmin=2, comments=("#", "%"), usecols=usecols)
+        return np.loadtxt(io.StringIO(text), dtype=dtype, ndmin=2, comments="#", usecols=usecols)
     except ValueError as exc:
         msg = str(exc)
         if "number of columns changed" in msg:
@@ -198,20 +199,23 @@ def _load_numbers(text: str, dtype, path, usecols=None) -> np.ndarray:
                              "header lines)") from None
 
 
-def _parse_rows(body: list[str], order: str, path) -> tuple[dict[str, np.ndarray], bool]:
+def _parse_rows(text: str, order: str, path) -> tuple[dict[str, np.ndarray], bool]:
     """The columns of the data lines as numbers: ``{"t", "x", "y", "p": ndarray}`` and whether t is fractional.
 
-    All-integer files (the common case: µs or ns) are parsed once as int64, exactly; when some value is
+    ``text`` holds the data lines (from the first one on). All-integer files (the common case: µs or ns)
+    are parsed once as int64, exactly; when some value is
     not an integer, t is parsed as int64 if it can be (else float64: seconds, as a decimal point or an
     exponent says) and x, y, p as float64 (integral values are checked later).
     """
-    text = "\n".join(body)
-    if "," in text or ";" in text:
-        text = text.replace(",", " ").replace(";", " ")
+    for sep in ",;":  # separators as spaces; '%' comments as '#' (one comment mark keeps NumPy in C)
+        if sep in text:
+            text = text.replace(sep, " ")
+    if "%" in text:
+        text = text.replace("%", "#")
     if not text.strip():
         return {c: np.empty(0, np.int64) for c in "txyp"}, False
     try:
-        table = np.loadtxt(io.StringIO(text), dtype=np.int64, ndmin=2, comments=("#", "%"))
+        table = np.loadtxt(io.StringIO(text), dtype=np.int64, ndmin=2, comments="#")
         is_float = False
     except ValueError:
         table = _load_numbers(text, np.float64, path)
@@ -221,8 +225,7 @@ def _parse_rows(body: list[str], order: str, path) -> tuple[dict[str, np.ndarray
     col = {c: table[:, i] for i, c in enumerate(order)}
     if is_float is None:  # some value is no integer: is it t (seconds) or another column?
         try:
-            col["t"] = np.loadtxt(io.StringIO(text), dtype=np.int64, ndmin=1, comments=("#", "%"),
-                                  usecols=order.index("t"))
+            col["t"] = np.loadtxt(io.StringIO(text), dtype=np.int64, ndmin=1, comments="#", usecols=order.index("t"))
             is_float = False
         except ValueError:
             is_float = True

@@ -1,7 +1,7 @@
 """Numba kernels of the event representations.
 
 Every kernel works on the raw structured event array (``EVENT_DTYPE``, a
-13-byte record; reading the records directly is faster than copying the
+16-byte aligned record; reading the records directly is faster than copying the
 strided ``x``/``y``/``p`` fields first, see ``benchmarks/representations.py``)
 and on ``bounds``, an ``int64 [N, 2]`` array of ``[start, end)`` event indices,
 one row per output bin. Outputs are preallocated by the caller.
