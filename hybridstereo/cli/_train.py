@@ -35,7 +35,8 @@ def register(subparsers):
     p.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder (checkpoint, metrics.csv, best.safetensors)")
     p.add_argument("--cache", default=None, metavar="DIR", help="precomputed representations (default DIR/.cache/...)")
     p.add_argument("--model", default="activeeventnet",
-                   choices=["activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion"])
+                   choices=["activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion",
+                            "activeeventnet_plus_seeded"])
     p.add_argument("--modality", default=None, choices=["events", "frames", "events+frames"],
                    help="inputs of activeeventnet_plus_fusion (default: events+frames for it, events otherwise)")
     p.add_argument("--frame-rate", type=non_negative_float, default=None, metavar="HZ",

@@ -10,6 +10,10 @@ the epipolar geometry): polarity swap (both views, every bin), missed events and
 hot pixels (each camera on its own), and a left-right swap with a horizontal flip (the new left view
 is the mirrored right view; its disparity is the old left disparity splatted into the right view with
 a z-buffer, NaN where nothing lands).
+
+With ``seeds=True`` (the seeded network) every sample also gets a simulated classical seed and its
+confidence (:func:`~._seeds.simulate_seed`, from its ground truth and left events), passed to the
+model as the ``seed`` / ``seed_confidence`` keyword arguments.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from torch.utils.data import Dataset
 from ._curriculum import CurriculumSettings, render_pair
 from ._data import CachedSplit, decode_paper_codes, paper_palette
 from ._errors import ModelSettingsError
+from ._seeds import SeedSettings, simulate_seed
 
 
 def right_view_disparity(disparity: np.ndarray) -> np.ndarray:
@@ -82,15 +87,20 @@ class StepBatches(Dataset):
     total_steps : int
     usable : ndarray, optional
         Indices of ``split`` to draw from (default: all).
+    seeds : bool
+        Add simulated seeds (paper-image caches and curriculum scenes only).
     """
 
     def __init__(self, split: CachedSplit | None, *, batch_size: int, num_bins: int, seed: int, crop_at,
                  curriculum: float, augment: bool, curriculum_settings: CurriculumSettings, total_steps: int,
-                 usable: np.ndarray | None = None):
+                 usable: np.ndarray | None = None, seeds: bool = False):
         if split is None and curriculum < 1.0:
             raise ModelSettingsError("a run without a dataset trains on curriculum scenes only (curriculum = 1)")
         if split is not None and split.has_frames and curriculum > 0:
             raise ModelSettingsError("curriculum: scenes have no APS frames; use curriculum=0 with a frames cache")
+        if seeds and split is not None and (not split.paper or split.has_frames):
+            raise ModelSettingsError("seeds: simulated seeds need a paper-image cache without frames")
+        self.seeds = seeds
         self.split, self.batch_size, self.num_bins, self.seed = split, batch_size, num_bins, seed
         self.crop_at, self.curriculum, self.augment = crop_at, curriculum, augment
         self.curriculum_settings, self.total_steps = curriculum_settings, total_steps
@@ -125,7 +135,16 @@ class StepBatches(Dataset):
         left, right, gt = self.split.codes(index, crop=crop, offset=(y0, x0))
         if self.augment:
             left, right, gt = augment_codes(left, right, gt, rng)
-        return self._decode(left), self._decode(right), torch.from_numpy(np.ascontiguousarray(gt, np.float32))
+        return self._with_seed(left, right, np.ascontiguousarray(gt, np.float32), rng)
+
+    def _with_seed(self, left_codes, right_codes, gt, rng):
+        """Decoded sample ``(left, right, gt[, seed, seed_confidence])`` from codes."""
+        out = (self._decode(left_codes), self._decode(right_codes), torch.from_numpy(gt))
+        if not self.seeds:
+            return out
+        seed, confidence = simulate_seed(gt, left_codes, rng, max_disp=self.curriculum_settings.max_disp,
+                                         settings=SeedSettings())
+        return (*out, torch.from_numpy(seed), torch.from_numpy(confidence))
 
     def __getitem__(self, step: int):
         step = int(step)
@@ -135,20 +154,28 @@ class StepBatches(Dataset):
         samples = [self._split_sample(step * n_real + k, crop, rng) for k in range(n_real)]
         for _ in range(n_curriculum):
             left, right, gt = render_pair(rng, *crop, num_bins=self.num_bins, settings=self.curriculum_settings)
-            samples.append((self._decode(left), self._decode(right), torch.from_numpy(gt)))
+            samples.append(self._with_seed(left, right, gt, rng))
         columns = [torch.stack(x) for x in zip(*samples)]
         frames = {}
-        if len(columns) == 6:
+        if self.seeds:
+            frames = dict(zip(("seed", "seed_confidence"), columns[3:]))
+        elif len(columns) == 6:
             frames = dict(zip(("frames_left", "frames_right", "frame_age_us"), columns[3:]))
         return (*columns[:3], self.epoch_of(step), crop, frames)
 
 
-def curriculum_validation_set(count: int, crop, *, num_bins: int, seed: int, settings: CurriculumSettings):
-    """``count`` fixed curriculum scenes ``[(left [T, 3, h, w], right, gt [h, w])]`` (seeds apart from training)."""
+def curriculum_validation_set(count: int, crop, *, num_bins: int, seed: int, settings: CurriculumSettings,
+                              seeds: bool = False):
+    """``count`` fixed curriculum scenes ``[(left [T, 3, h, w], right, gt [h, w], extra)]`` (seeds apart from
+    training); ``extra`` holds the simulated ``seed`` / ``seed_confidence`` ``[1, h, w]`` with ``seeds=True``, else {}."""
     palette = paper_palette()
     out = []
     for i in range(count):
-        left, right, gt = render_pair(np.random.default_rng([seed, 2**31 - 1, i]), *crop, num_bins=num_bins,
-                                      settings=settings)
-        out.append((decode_paper_codes(left, palette), decode_paper_codes(right, palette), torch.from_numpy(gt)))
+        rng = np.random.default_rng([seed, 2**31 - 1, i])
+        left, right, gt = render_pair(rng, *crop, num_bins=num_bins, settings=settings)
+        extra = {}
+        if seeds:
+            hint, confidence = simulate_seed(gt, left, rng, max_disp=settings.max_disp)
+            extra = {"seed": torch.from_numpy(hint)[None], "seed_confidence": torch.from_numpy(confidence)[None]}
+        out.append((decode_paper_codes(left, palette), decode_paper_codes(right, palette), torch.from_numpy(gt), extra))
     return out

@@ -39,18 +39,20 @@ import torch
 
 from .._cpu import PRECISIONS, UnsupportedPrecisionError, cpu_info, resolve_precision
 from ._curriculum import CURRICULUM_VERSION, CurriculumSettings
-from ._data import CachedSplit, precompute_split
+from ._data import CachedSplit, decode_paper_codes, precompute_split
 from ._errors import ModelSettingsError
 from ._init import INITS, identity_init
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion
-from ._loss import paper_loss
+from ._loss import paper_loss, seeded_loss
 from ._models import ActiveEventNet, ActiveEventNetPlus
+from ._seeded import ActiveEventNetPlusSeeded
 from ._predict import pad_for_network
 from ._samples import StepBatches, curriculum_validation_set
+from ._seeds import simulate_seed
 from ._schedule import SCHEDULES, WeightAverage, learning_rate, recalibrate_batchnorm
 from ._weights import save_weights, transfer_weights
 
-TRAINABLE = ("activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion")
+TRAINABLE = ("activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion", "activeeventnet_plus_seeded")
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.safetensors"
 METRICS = "metrics.csv"
@@ -203,6 +205,9 @@ class TrainSettings:
             raise ModelSettingsError(f"curriculum must be a fraction in [0, 1], got {self.curriculum!r}")
         if self.uses_frames and self.curriculum > 0:
             raise ModelSettingsError("curriculum: scenes have no APS frames; a modality with frames needs curriculum=0")
+        if self.seeded and self.representation != "paper_image":
+            raise ModelSettingsError("activeeventnet_plus_seeded trains on paper images (its seeds are simulated "
+                                     f"from their events), got representation {self.representation!r}")
         self.build_model()  # validates the network settings
 
     @classmethod
@@ -220,6 +225,11 @@ class TrainSettings:
     def uses_frames(self) -> bool:
         return self.modality != "events"
 
+    @property
+    def seeded(self) -> bool:
+        """The classical-seeded network: batches carry simulated seeds, the loss is :func:`~._loss.seeded_loss`."""
+        return self.model == "activeeventnet_plus_seeded"
+
     def build_model(self, in_channels: int = 3):
         """A freshly initialised network (weights from ``seed`` and ``init``, global RNG untouched)."""
         common = dict(max_disp=self.max_disp, cost_volume=self.cost_volume, conv=self.conv, in_channels=in_channels)
@@ -227,6 +237,9 @@ class TrainSettings:
             torch.manual_seed(self.seed)
             if self.model == "activeeventnet":
                 model = ActiveEventNet(**common)
+            elif self.seeded:
+                model = ActiveEventNetPlusSeeded(max_disp=self.max_disp, in_channels=in_channels,
+                                                 num_bins=self.num_bins, temporal_cell=self.temporal_cell)
             elif self.model == "activeeventnet_plus_fusion":
                 model = ActiveEventNetPlusFusion(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins,
                                                  modality=self.modality)
@@ -297,14 +310,20 @@ def validation_samples(split: CachedSplit | None, settings: TrainSettings, *, cr
     """The fixed validation set: ``val_max_samples`` evenly spaced whole frames of ``split``, or (no
     split) as many curriculum scenes of ``crop``; a list of ``(left, right, gt, frames)``."""
     if split is None:
-        scenes = curriculum_validation_set(settings.val_max_samples, crop, num_bins=settings.bins, seed=settings.seed,
-                                           settings=CurriculumSettings(max_disp=settings.max_disp))
-        return [(left, right, gt, {}) for left, right, gt in scenes]
+        return curriculum_validation_set(settings.val_max_samples, crop, num_bins=settings.bins, seed=settings.seed,
+                                         settings=CurriculumSettings(max_disp=settings.max_disp), seeds=settings.seeded)
     usable = _usable(split, settings)
     ids = usable[np.unique(np.linspace(0, len(usable) - 1, min(len(usable), settings.val_max_samples)).round()
                            .astype(int))]
     out = []
     for i in ids:
+        if settings.seeded:  # a fixed simulated seed per validation frame
+            left, right, gt = split.codes(int(i))
+            seed, confidence = simulate_seed(gt, left, np.random.default_rng([settings.seed, 2**31 - 2, int(i)]),
+                                             max_disp=settings.max_disp)
+            out.append((decode_paper_codes(left), decode_paper_codes(right), torch.from_numpy(np.array(gt)),
+                        {"seed": torch.from_numpy(seed)[None], "seed_confidence": torch.from_numpy(confidence)[None]}))
+            continue
         parts = split.sample(int(i))
         frames = {}
         if len(parts) == 6:
@@ -326,7 +345,11 @@ def evaluate_samples(model, samples, settings: TrainSettings, device) -> float:
         rp, _ = pad_for_network(right[None].to(device), model.settings.num_disp)
         extra = {k: (pad_for_network(v.to(device), model.settings.num_disp)[0] if v.ndim > 1 else v.to(device))
                  for k, v in frames.items()}
-        pred = model(lp, rp, **extra)[0, top:, :gt.shape[1]].float().cpu()
+        if "seed" in extra:  # padding is no seed, not a seed of 0 px
+            extra["seed"][..., :top, :] = torch.nan
+            extra["seed"][..., gt.shape[1]:] = torch.nan
+        pred = model(lp, rp, **extra)
+        pred = (pred[0] if isinstance(pred, tuple) else pred)[0, top:, :gt.shape[1]].float().cpu()
         mask = torch.isfinite(gt) & (gt > 0) & (gt < settings.max_disp)
         if mask.any():
             errors.append(float((pred[mask] - gt[mask]).abs().mean()))
@@ -496,7 +519,8 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     batches = StepBatches(train_split, batch_size=settings.batch_size, num_bins=settings.bins, seed=settings.seed,
                           crop_at=crop_at, curriculum=settings.curriculum, augment=settings.augment,
                           curriculum_settings=CurriculumSettings(max_disp=settings.max_disp), total_steps=0,
-                          usable=_usable(train_split, settings) if train_split is not None else None)
+                          usable=_usable(train_split, settings) if train_split is not None else None,
+                          seeds=settings.seeded)
     n_real = batches.per_batch[0]
     per_epoch = max(1, len(batches.usable) // n_real) if n_real else 1
     total = settings.total_steps or settings.epochs * per_epoch
@@ -511,10 +535,13 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
         if settings.model == "activeeventnet":
             left, right = left[:, 0], right[:, 0]
         share = slice(rank, None, world)
+        extra = {k: v[share].to(device) for k, v in frames.items()}
         with autocast:
+            if settings.seeded:
+                preds = m(left[share].to(device), right[share].to(device), stages="train", **extra)
+                return seeded_loss(preds, gt[share].to(device), max_disp=settings.max_disp)
             preds = m(left[share].to(device), right[share].to(device),
-                      stages="train" if settings.coarse_stages else "all",
-                      **{k: v[share].to(device) for k, v in frames.items()})
+                      stages="train" if settings.coarse_stages else "all", **extra)
         return paper_loss(preds, gt[share].to(device), max_disp=settings.max_disp, weights=settings.stage_weights)
 
     def validate():

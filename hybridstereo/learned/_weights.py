@@ -16,12 +16,14 @@ from .._atomic import atomic_output
 from ._errors import MissingWeightsError, WeightsError
 from ._fusion import ActiveEventNetPlusFusion, ActiveEventNetPlusFusionSettings
 from ._models import ActiveEventNet, ActiveEventNetPlus
-from ._settings import ActiveEventNetPlusSettings, ActiveEventNetSettings
+from ._seeded import ActiveEventNetPlusSeeded
+from ._settings import ActiveEventNetPlusSeededSettings, ActiveEventNetPlusSettings, ActiveEventNetSettings
 
 MODELS = {"activeeventnet": ActiveEventNet, "activeeventnet_plus": ActiveEventNetPlus,
-          "activeeventnet_plus_fusion": ActiveEventNetPlusFusion}
+          "activeeventnet_plus_fusion": ActiveEventNetPlusFusion, "activeeventnet_plus_seeded": ActiveEventNetPlusSeeded}
 _SETTINGS = {ActiveEventNet: ActiveEventNetSettings, ActiveEventNetPlus: ActiveEventNetPlusSettings,
-             ActiveEventNetPlusFusion: ActiveEventNetPlusFusionSettings}
+             ActiveEventNetPlusFusion: ActiveEventNetPlusFusionSettings,
+             ActiveEventNetPlusSeeded: ActiveEventNetPlusSeededSettings}
 _CLASS_TO_NAME = {cls: name for name, cls in MODELS.items()}
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 

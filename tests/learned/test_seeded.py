@@ -108,3 +108,26 @@ def test_seeded_network_rejects_bad_input():
         ActiveEventNetPlusSeededSettings(groups=5)
     with pytest.raises(ModelSettingsError, match="band_px"):
         ActiveEventNetPlusSeededSettings(band_px=0)
+
+
+def test_simulated_seeds_look_like_a_classical_answer():
+    from hybridstereo.learned._seeds import SeedSettings, simulate_seed
+
+    rng = np.random.default_rng(0)
+    left, _, gt = render_pair(rng, H, W, settings=CurriculumSettings(max_disp=48))
+    clean = SeedSettings(reach_px=(0, 0), answered=(1.0, 1.0), noise_px=(0.1, 0.1), outliers=(0.0, 0.0),
+                         fattening_px=(0, 0))
+    seed, confidence = simulate_seed(gt, left, np.random.default_rng(1), max_disp=48, settings=clean)
+    answered = np.isfinite(seed)
+    np.testing.assert_array_equal(answered, left[-1] > 0)  # answers exactly at the events
+    assert abs(np.std(seed[answered] - gt[answered]) - 0.1) < 0.02
+    assert np.isfinite(confidence[answered]).all() and np.isnan(confidence[~answered]).all()
+    assert ((0 <= confidence[answered]) & (confidence[answered] <= 1)).all()
+    noisy = SeedSettings(reach_px=(2, 2), answered=(0.5, 0.5), outliers=(0.2, 0.2), noise_px=(0.1, 0.1))
+    seed, confidence = simulate_seed(gt, left, np.random.default_rng(2), max_disp=48, settings=noisy)
+    answered = np.isfinite(seed)
+    assert answered.sum() > (left[-1] > 0).sum()  # the window reaches past the events
+    wrong = np.abs(seed - gt)[answered] > 3
+    assert 0.1 < wrong.mean() < 0.35
+    # confidence is informative: higher on good answers than on gross errors
+    assert confidence[answered][~wrong].mean() > confidence[answered][wrong].mean() + 0.2

@@ -349,3 +349,25 @@ def test_curriculum_run_resumes_only_with_the_same_scene_generator(dataset, tmp_
     torch.save(ckpt, path)
     with pytest.raises(ModelSettingsError, match="generator version 1"):
         train(settings, dataset, tmp_path / "run", cache_dir=tmp_path / "cache", budget_steps=1, progress=False)
+
+
+def test_seeded_network_trains_on_simulated_seeds_and_resumes_exactly(dataset, tmp_path):
+    from hybridstereo.learned import ActiveEventNetPlusSeeded
+
+    settings = tiny(model="activeeventnet_plus_seeded", num_bins=2, curriculum=0.5, window_us=PERIOD_US)
+    kwargs = dict(cache_dir=tmp_path / "cache", progress=False)
+    train(settings, dataset, tmp_path / "split", budget_steps=2, **kwargs)
+    second = train(settings, dataset, tmp_path / "split", budget_steps=2, **kwargs)
+    train(settings, dataset, tmp_path / "straight", budget_steps=4, **kwargs)
+    assert second["step"] == 4
+    a = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)["model"]
+    for k in b:
+        assert torch.equal(a[k], b[k]), k
+    with open(tmp_path / "split" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert all(float(r["loss"]) > 0 for r in rows) and rows[1]["val_epe"]
+    best = load_weights(tmp_path / "split" / "best.safetensors")
+    assert isinstance(best, ActiveEventNetPlusSeeded) and best.settings.num_bins == 2
+    with pytest.raises(ModelSettingsError, match="paper images"):
+        tiny(model="activeeventnet_plus_seeded", representation="voxel_grid")
