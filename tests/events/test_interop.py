@@ -122,7 +122,7 @@ def test_from_arrays_takes_other_libraries_field_names():
 
 
 def test_only_named_conventions_are_converted():
-    arr = _filled(TONIC_DTYPE.descr and np.dtype([("x", "<i2"), ("y", "<i2"), ("t", "<f8"), ("p", "<i2")]))
+    arr = _filled(np.dtype([("x", "<i2"), ("y", "<i2"), ("t", "<f8"), ("p", "<i2")]))  # seconds and ±1
     arr["t"] = np.array(T) / 1e6  # seconds
     arr["p"] = np.where(np.array(P) > 0, 1, -1)
     with pytest.raises(EventFormatError, match="polarity='pm1'"):
