@@ -5,7 +5,7 @@ the label's), a seed disparity ``[B, H, W]`` (px, NaN = none; e.g. census_patter
 
 1. The seed is hole-filled (2-D nearest, :func:`fill_seed`); ``distance`` is each pixel's distance to
    its nearest seed (px).
-2. Light MobileNet features ``[B·T, 32, H/4, W/4]`` per bin and view.
+2. Dense convolutional features ``[B·T, 32, H/4, W/4]`` per bin and view (:class:`DenseFeatures`).
 3. A full-range correlation volume of the reference bin (``max_disp / 4`` planes at 1/4 resolution)
    gives a coarse estimate by soft-argmin; it centres the search where no seed is within ``near_px``.
 4. A narrow band of ``2·band_px + 1`` disparities at 1 px spacing around the centre (the filled seed,
@@ -33,7 +33,7 @@ from torch import nn
 
 from .._errors import ShapeError
 from ._aggregation import soft_argmin
-from ._blocks import MBV1, MBV2, conv_bn
+from ._blocks import MBV2, conv_bn
 from ._cost_volume import CostVolume
 from ._errors import ModelSettingsError
 from ._settings import ActiveEventNetPlusSeededSettings
@@ -61,17 +61,23 @@ def fill_seed(seed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.from_numpy(filled).to(seed.device), torch.from_numpy(distance).to(seed.device)
 
 
-class LightFeatures(nn.Module):
-    """``[N, C_in, H, W]`` → ``[N, 32, H/4, W/4]``: two MBV2 stages (1/2, 1/4) and two MBV1 blocks."""
+class DenseFeatures(nn.Module):
+    """``[N, C_in, H, W]`` → ``[N, 32, H/4, W/4]``: five dense 3×3 convolutions (BN + ReLU between).
+
+    Dense rather than depthwise-separable on purpose: on curriculum scenes, with a cosine correlation
+    and soft-argmin on top (64×128, max_disp 48, 150 steps from random init), these features reached
+    5.64 px where a MobileNet stack of the same depth (MBV2/MBV1 blocks) reached 8.9 px (floor 7.97).
+    About 0.7 GMAC per view and bin at 352×272.
+    """
 
     def __init__(self, in_channels: int = 3, channels: int = 32):
         super().__init__()
         self.net = nn.Sequential(
-            MBV2(in_channels, 16, stride=2, expansion=3), nn.ReLU(inplace=True),
-            MBV2(16, 16, expansion=3), nn.ReLU(inplace=True),
-            MBV2(16, channels, stride=2, expansion=3), nn.ReLU(inplace=True),
-            MBV1(channels, channels), MBV1(channels, channels),
-            nn.Conv2d(channels, channels, 1))
+            *conv_bn(in_channels, 32, 3, stride=2), nn.ReLU(inplace=True),
+            *conv_bn(32, 32, 3), nn.ReLU(inplace=True),
+            *conv_bn(32, 64, 3, stride=2), nn.ReLU(inplace=True),
+            *conv_bn(64, 64, 3), nn.ReLU(inplace=True),
+            nn.Conv2d(64, channels, 3, padding=1))
 
     def forward(self, x):
         return self.net(x)
@@ -150,7 +156,7 @@ class ActiveEventNetPlusSeeded(nn.Module):
         from ._models import _settings  # the shared settings check of the networks
 
         s = self.settings = _settings(ActiveEventNetPlusSeededSettings, settings, kwargs)
-        self.features = LightFeatures(s.in_channels, s.feature_channels)
+        self.features = DenseFeatures(s.in_channels, s.feature_channels)
         self.coarse = CostVolume(s.num_disp, kind="correlation")
         self.coarse_scale = nn.Parameter(torch.tensor(10.0))  # correlation → logits
         self.band_scale = nn.Parameter(torch.tensor(10.0))
