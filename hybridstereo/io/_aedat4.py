@@ -18,6 +18,7 @@ timestamp in the file.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import struct
 from pathlib import Path
@@ -448,10 +449,8 @@ class Aedat4Writer:
 
     def _abandon(self) -> None:
         self._closed = True
-        try:
+        with contextlib.suppress(OSError, RuntimeError):  # the file is discarded: its close errors do not matter
             self._finish()
-        except (OSError, RuntimeError):
-            pass  # the file is discarded: its own close errors do not matter
 
     def _open(self, compression) -> None:
         backend = self._backend

@@ -133,8 +133,9 @@ def _tensor_inputs(left, right, net):
     return [t if batched else t.unsqueeze(0) for t in out], batched
 
 
-def pad_for_network(x: torch.Tensor, num_disp: int) -> tuple[torch.Tensor, int]:
-    """Zero-pad ``[..., H, W]`` on the top and the right to multiples of 16 (and W/4 ≥ num_disp).
+def pad_for_network(x: torch.Tensor, num_disp: int, *, value: float = 0.0) -> tuple[torch.Tensor, int]:
+    """Pad ``[..., H, W]`` with ``value`` (0; NaN for a seed map: no seed) on the top and the right to
+    multiples of 16 (and W/4 ≥ num_disp).
 
     Returns the padded tensor and the number of rows added on top (crop with ``[..., top:, :W]``).
     """
@@ -142,7 +143,7 @@ def pad_for_network(x: torch.Tensor, num_disp: int) -> tuple[torch.Tensor, int]:
     new_h = 16 * math.ceil(height / 16)
     new_w = max(16 * math.ceil(width / 16), 16 * math.ceil(4 * num_disp / 16))
     top = new_h - height
-    return F.pad(x, (0, new_w - width, top, 0)), top
+    return F.pad(x, (0, new_w - width, top, 0), value=value), top
 
 
 def _hint_inputs(hints, hint_confidence, n: int, shape, batched: bool):

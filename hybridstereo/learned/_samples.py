@@ -27,7 +27,7 @@ from torch.utils.data import Dataset
 from ._curriculum import CurriculumSettings, render_pair
 from ._data import CachedSplit, decode_paper_codes, paper_palette
 from ._errors import ModelSettingsError
-from ._seeds import SeedSettings, simulate_seed
+from ._seeds import simulate_seed
 
 
 def right_view_disparity(disparity: np.ndarray) -> np.ndarray:
@@ -142,8 +142,7 @@ class StepBatches(Dataset):
         out = (self._decode(left_codes), self._decode(right_codes), torch.from_numpy(gt))
         if not self.seeds:
             return out
-        seed, confidence = simulate_seed(gt, left_codes, rng, max_disp=self.curriculum_settings.max_disp,
-                                         settings=SeedSettings())
+        seed, confidence = simulate_seed(gt, left_codes, rng, max_disp=self.curriculum_settings.max_disp)
         return (*out, torch.from_numpy(seed), torch.from_numpy(confidence))
 
     def __getitem__(self, step: int):
@@ -164,6 +163,12 @@ class StepBatches(Dataset):
         return (*columns[:3], self.epoch_of(step), crop, frames)
 
 
+def seed_inputs(gt: np.ndarray, left_codes: np.ndarray, rng: np.random.Generator, *, max_disp: int) -> dict:
+    """A simulated seed as the seeded network's keyword inputs: ``seed``, ``seed_confidence`` ``[1, h, w]``."""
+    seed, confidence = simulate_seed(gt, left_codes, rng, max_disp=max_disp)
+    return {"seed": torch.from_numpy(seed)[None], "seed_confidence": torch.from_numpy(confidence)[None]}
+
+
 def curriculum_validation_set(count: int, crop, *, num_bins: int, seed: int, settings: CurriculumSettings,
                               seeds: bool = False):
     """``count`` fixed curriculum scenes ``[(left [T, 3, h, w], right, gt [h, w], extra)]`` (seeds apart from
@@ -173,9 +178,6 @@ def curriculum_validation_set(count: int, crop, *, num_bins: int, seed: int, set
     for i in range(count):
         rng = np.random.default_rng([seed, 2**31 - 1, i])
         left, right, gt = render_pair(rng, *crop, num_bins=num_bins, settings=settings)
-        extra = {}
-        if seeds:
-            hint, confidence = simulate_seed(gt, left, rng, max_disp=settings.max_disp)
-            extra = {"seed": torch.from_numpy(hint)[None], "seed_confidence": torch.from_numpy(confidence)[None]}
+        extra = seed_inputs(gt, left, rng, max_disp=settings.max_disp) if seeds else {}
         out.append((decode_paper_codes(left, palette), decode_paper_codes(right, palette), torch.from_numpy(gt), extra))
     return out

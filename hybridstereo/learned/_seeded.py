@@ -36,6 +36,7 @@ from ._aggregation import soft_argmin
 from ._blocks import MBV2, conv_bn
 from ._cost_volume import CostVolume
 from ._errors import ModelSettingsError
+from ._models import _settings
 from ._settings import ActiveEventNetPlusSeededSettings
 from ._temporal import TemporalFusion
 
@@ -153,8 +154,6 @@ class ActiveEventNetPlusSeeded(nn.Module):
 
     def __init__(self, settings: ActiveEventNetPlusSeededSettings | None = None, **kwargs):
         super().__init__()
-        from ._models import _settings  # the shared settings check of the networks
-
         s = self.settings = _settings(ActiveEventNetPlusSeededSettings, settings, kwargs)
         self.features = DenseFeatures(s.in_channels, s.feature_channels)
         self.coarse = CostVolume(s.num_disp, kind="correlation")

@@ -25,6 +25,12 @@ MAX_CHANNELS = 1024
 MAX_BINS = 64
 
 
+def _max_disp(value):
+    _positive_int("max_disp", value, minimum=4, maximum=MAX_DISP_LIMIT)
+    if value % 4:
+        raise ModelSettingsError(f"max_disp must be a multiple of 4, got {value}")
+
+
 def _positive_int(name, value, *, minimum=1, maximum=None):
     if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
         raise ModelSettingsError(f"{name} must be an integer >= {minimum}, got {value!r}")
@@ -63,9 +69,7 @@ class ActiveEventNetSettings:
     disparity_chunk: int = 0
 
     def __post_init__(self):
-        _positive_int("max_disp", self.max_disp, minimum=4, maximum=MAX_DISP_LIMIT)
-        if self.max_disp % 4:
-            raise ModelSettingsError(f"max_disp must be a multiple of 4, got {self.max_disp}")
+        _max_disp(self.max_disp)
         _choice("cost_volume", self.cost_volume, COST_VOLUMES)
         _choice("conv", self.conv, CONV_TYPES)
         if not isinstance(self.reference_loop, bool):
@@ -166,9 +170,7 @@ class ActiveEventNetPlusSeededSettings:
     hidden_channels: int = 24
 
     def __post_init__(self):
-        _positive_int("max_disp", self.max_disp, minimum=4, maximum=MAX_DISP_LIMIT)
-        if self.max_disp % 4:
-            raise ModelSettingsError(f"max_disp must be a multiple of 4, got {self.max_disp}")
+        _max_disp(self.max_disp)
         _positive_int("in_channels", self.in_channels, maximum=MAX_CHANNELS)
         _positive_int("num_bins", self.num_bins, maximum=MAX_BINS)
         _choice("temporal_cell", self.temporal_cell, TEMPORAL_CELLS)

@@ -47,8 +47,7 @@ from ._loss import paper_loss, seeded_loss
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._seeded import ActiveEventNetPlusSeeded
 from ._predict import pad_for_network
-from ._samples import StepBatches, curriculum_validation_set
-from ._seeds import simulate_seed
+from ._samples import StepBatches, curriculum_validation_set, seed_inputs
 from ._schedule import SCHEDULES, WeightAverage, learning_rate, recalibrate_batchnorm
 from ._weights import save_weights, transfer_weights
 
@@ -319,10 +318,9 @@ def validation_samples(split: CachedSplit | None, settings: TrainSettings, *, cr
     for i in ids:
         if settings.seeded:  # a fixed simulated seed per validation frame
             left, right, gt = split.codes(int(i))
-            seed, confidence = simulate_seed(gt, left, np.random.default_rng([settings.seed, 2**31 - 2, int(i)]),
-                                             max_disp=settings.max_disp)
-            out.append((decode_paper_codes(left), decode_paper_codes(right), torch.from_numpy(np.array(gt)),
-                        {"seed": torch.from_numpy(seed)[None], "seed_confidence": torch.from_numpy(confidence)[None]}))
+            seeds = seed_inputs(gt, left, np.random.default_rng([settings.seed, 2**31 - 2, int(i)]),
+                                max_disp=settings.max_disp)
+            out.append((decode_paper_codes(left), decode_paper_codes(right), torch.from_numpy(np.array(gt)), seeds))
             continue
         parts = split.sample(int(i))
         frames = {}
@@ -343,11 +341,8 @@ def evaluate_samples(model, samples, settings: TrainSettings, device) -> float:
             left, right = left[0], right[0]
         lp, top = pad_for_network(left[None].to(device), model.settings.num_disp)
         rp, _ = pad_for_network(right[None].to(device), model.settings.num_disp)
-        extra = {k: (pad_for_network(v.to(device), model.settings.num_disp)[0] if v.ndim > 1 else v.to(device))
-                 for k, v in frames.items()}
-        if "seed" in extra:  # padding is no seed, not a seed of 0 px
-            extra["seed"][..., :top, :] = torch.nan
-            extra["seed"][..., gt.shape[1]:] = torch.nan
+        extra = {k: (pad_for_network(v.to(device), model.settings.num_disp, value=math.nan if k == "seed" else 0.0)[0]
+                     if v.ndim > 1 else v.to(device)) for k, v in frames.items()}  # padding is no seed, not 0 px
         pred = model(lp, rp, **extra)
         pred = (pred[0] if isinstance(pred, tuple) else pred)[0, top:, :gt.shape[1]].float().cpu()
         mask = torch.isfinite(gt) & (gt > 0) & (gt < settings.max_disp)
