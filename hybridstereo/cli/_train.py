@@ -64,6 +64,9 @@ def register(subparsers):
     p.add_argument("--init", choices=["identity", "default"], default="identity",
                    help="initial weights of a new run: identity (untrained = winner-take-all on the cost volume) "
                         "or PyTorch's default (the paper's; runs saved before identity init need it to resume)")
+    p.add_argument("--temporal-residual", action=argparse.BooleanOptionalAction, default=True,
+                   help="ActiveEventNet+ / fusion: a skip around the temporal cell, so weights of ActiveEventNet "
+                        "start it (default); --no-temporal-residual: the paper's form")
     p.add_argument("--crop-schedule", type=_crop_schedule, default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")
@@ -91,7 +94,8 @@ def run(args) -> int:
     frame_rate = args.frame_rate if args.frame_rate is not None else (0.0 if modality == "events" else 15.0)
     make = TrainSettings.paper_recipe if args.recipe == "paper" else TrainSettings
     extra = {} if args.recipe == "paper" else dict(warmup_steps=args.warmup_steps, curriculum=args.curriculum,
-                                                      ema_decay=args.ema_decay, init=args.init)
+                                                      ema_decay=args.ema_decay, init=args.init,
+                                                      temporal_residual=args.temporal_residual)
     settings = make(
         model=args.model, modality=modality, frame_rate_hz=frame_rate, max_disp=args.max_disp,
         cost_volume=args.cost_volume, conv=args.conv,

@@ -165,7 +165,7 @@ class ActiveEventNetPlusFusion(ActiveEventNetPlus):
                                    guidance=guidance)
         sequence, reference = self.encode_window(left, right, hints=hints, hint_confidence=hint_confidence,
                                                  guidance=guidance)
-        events = self.temporal(sequence)
+        events = self.temporal(sequence, self.reference_index(sequence.shape[1]))
         idx = fresh.nonzero().flatten()
         fused = self.fusion(events[idx], self.frame_cost(frames_left[idx], frames_right[idx]), age[idx])
         events = events.index_copy(0, idx, fused) if idx.numel() < b else fused

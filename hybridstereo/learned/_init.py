@@ -10,7 +10,9 @@ to match within a CPU budget (measured on curriculum scenes, 64×128, max_disp 4
   starts as its skip ("zero-γ", Goyal et al. 2017);
 - each hourglass's two ConvTranspose BatchNorms start with scale 0, so an hourglass starts as the
   ReLU of its (identity) skip block, i.e. as the identity on its non-negative input;
-- both 3×3 convolutions of every head start as Dirac kernels (plane d → plane d).
+- both 3×3 convolutions of every head start as Dirac kernels (plane d → plane d);
+- a temporal fusion with a skip (``residual=True``) starts with a zero projection, so it passes the
+  reference bin's volume through unchanged.
 
 Then the last stage's soft-argmin reads the cost volume itself (up to per-plane BatchNorm scaling),
 and training improves from a matching answer instead of having to discover one. Measured with the
@@ -23,6 +25,7 @@ from torch import nn
 
 from ._aggregation import Heads, Hourglass
 from ._blocks import MBV1, MBV2, StandardV1, StandardV2
+from ._temporal import TemporalFusion
 
 INITS = ("identity", "default")
 
@@ -43,4 +46,7 @@ def identity_init(model: nn.Module) -> nn.Module:
             for head in module.classifiers:
                 for conv in (m for m in head if isinstance(m, nn.Conv2d)):
                     nn.init.dirac_(conv.weight)
+        elif isinstance(module, TemporalFusion) and module.residual:
+            nn.init.zeros_(module.project.weight)
+            nn.init.zeros_(module.project.bias)
     return model

@@ -218,7 +218,8 @@ class ActiveEventNetPlus(_Backbone):
     def __init__(self, settings: ActiveEventNetPlusSettings | None = None, **kwargs):
         super().__init__(_settings(ActiveEventNetPlusSettings, settings, kwargs))
         s = self.settings
-        self.temporal = TemporalFusion(s.num_disp, s.hidden, cell=s.temporal_cell, bidirectional=s.bidirectional)
+        self.temporal = TemporalFusion(s.num_disp, s.hidden, cell=s.temporal_cell, bidirectional=s.bidirectional,
+                                       residual=s.temporal_residual)
 
     def encode_bins(self, left: torch.Tensor, right: torch.Tensor, guide=None):
         """Per-bin front end of ``[N, C, H, W]`` pairs: ``(cost0, hg1)``, each ``[N, D', H/4, W/4]``.
@@ -235,7 +236,7 @@ class ActiveEventNetPlus(_Backbone):
         ``reference_cost0`` (the reference bin's ``cost0``) is needed only for ``stages="all"``/``"train"``;
         ``prior``: the output-stage guidance log-prior ``[B, max_disp, H, W]`` (see ``_guidance``) or None.
         """
-        fused = self.temporal(sequence)
+        fused = self.temporal(sequence, self.reference_index(sequence.shape[1]))
         x2 = self.hourglasses[1](fused)
         x3 = self.hourglasses[2](x2)
         costs = [reference_cost0, fused, x2, x3] if stages != "last" else [x3]

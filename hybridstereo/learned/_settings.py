@@ -102,6 +102,10 @@ class ActiveEventNetPlusSettings(ActiveEventNetSettings):
         ``"centred"``: the public code's window, the middle bin is the reference (needs future bins).
     hidden_channels : int or None
         Hidden width of the cell; None derives ``⌊0.95 · D'/2⌋`` (22 for max_disp 192, as the public code).
+    temporal_residual : bool
+        Add the fusion's output to the reference bin's volume (a skip around the cell, see
+        :class:`~._temporal.TemporalFusion`); False is the paper's form. Networks fine-tuned from
+        ActiveEventNet weights use True.
     """
 
     temporal_cell: str = "etc"
@@ -109,14 +113,16 @@ class ActiveEventNetPlusSettings(ActiveEventNetSettings):
     bidirectional: bool = False
     window: str = "causal"
     hidden_channels: int | None = None
+    temporal_residual: bool = False
 
     def __post_init__(self):
         super().__post_init__()
         _choice("temporal_cell", self.temporal_cell, TEMPORAL_CELLS)
         _positive_int("num_bins", self.num_bins, maximum=MAX_BINS)
         _choice("window", self.window, WINDOWS)
-        if not isinstance(self.bidirectional, bool):
-            raise ModelSettingsError(f"bidirectional must be a bool, got {self.bidirectional!r}")
+        for name in ("bidirectional", "temporal_residual"):
+            if not isinstance(getattr(self, name), bool):
+                raise ModelSettingsError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.hidden_channels is not None:
             _positive_int("hidden_channels", self.hidden_channels, maximum=MAX_CHANNELS)
         if self.hidden < 1:

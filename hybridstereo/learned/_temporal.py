@@ -2,7 +2,8 @@
 
 Each cell maps an input ``x`` ``[B, C, h, w]`` and its state to a new state; ``hidden(state)`` is the
 ``[B, H', h, w]`` hidden map. :class:`TemporalFusion` runs a cell over the bins from a zero state
-(optionally both ways) and projects the final hidden state(s) back to ``C`` channels with a 1×1 conv.
+(optionally both ways) and projects the final hidden state(s) back to ``C`` channels with a 1×1 conv;
+with ``residual=True`` the projection is added to the reference bin's input (a skip around the cell).
 """
 
 from __future__ import annotations
@@ -108,12 +109,19 @@ class TemporalFusion(nn.Module):
 
     With ``bidirectional=True`` the same cell also runs from the last bin to the first and the two
     final hidden states are concatenated before the projection (the public code's form).
+    With ``residual=True`` the output is ``sequence[:, reference] + project(h)``: the cell adds what the
+    other bins tell about the reference bin. The paper's form (False) passes the reference bin through
+    the ``hidden``-channel state only (11 channels for 24 disparity planes at max_disp 96), so weights
+    of a single-bin network cannot start it; with the skip and a zero projection
+    (:func:`~._init.identity_init`) ActiveEventNet+ starts as the ActiveEventNet it is fine-tuned from.
     """
 
-    def __init__(self, channels: int, hidden: int, *, cell: str = "etc", bidirectional: bool = False):
+    def __init__(self, channels: int, hidden: int, *, cell: str = "etc", bidirectional: bool = False,
+                 residual: bool = False):
         super().__init__()
         self.cell = CELLS[cell](channels, hidden)
         self.bidirectional = bidirectional
+        self.residual = residual
         self.project = nn.Conv2d(hidden * (2 if bidirectional else 1), channels, 1)
 
     def _run(self, bins):
@@ -122,9 +130,11 @@ class TemporalFusion(nn.Module):
             state = self.cell(x, state)
         return self.cell.hidden(state)
 
-    def forward(self, sequence: torch.Tensor) -> torch.Tensor:
+    def forward(self, sequence: torch.Tensor, reference: int = -1) -> torch.Tensor:
+        """``[B, T, C, h, w]`` → ``[B, C, h, w]``; ``reference``: index of the bin the skip carries (residual only)."""
         bins = sequence.unbind(dim=1)
         h = self._run(bins)
         if self.bidirectional:
             h = torch.cat((h, self._run(bins[::-1])), dim=1)
-        return self.project(h)
+        out = self.project(h)
+        return out + bins[reference] if self.residual else out

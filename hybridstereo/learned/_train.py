@@ -103,6 +103,10 @@ class TrainSettings:
     init : {"identity", "default"}
         Initial weights of a new run: ``"identity"`` (:func:`~._init.identity_init`: the untrained
         network is winner-take-all on its cost volume) or PyTorch's default (the paper's).
+    temporal_residual : bool
+        ActiveEventNet+ and the fusion: a skip around the temporal cell (see
+        :class:`~._temporal.TemporalFusion`); with ``init="identity"`` an ActiveEventNet+ fine-tuned
+        from ActiveEventNet weights starts as that network. False is the paper's form.
     crop_schedule : tuple of (from_step, height, width)
         Random-crop size from each step on (multiples of 16; clipped to the frame).
     stage_weights : tuple of 4 floats
@@ -146,6 +150,7 @@ class TrainSettings:
     augment: bool = True
     bn_batches: int = 8
     init: str = "identity"
+    temporal_residual: bool = True
     crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
     stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
     precision: str = "auto"
@@ -213,7 +218,8 @@ class TrainSettings:
     def paper_recipe(cls, **kwargs) -> "TrainSettings":
         """The paper's recipe (the baseline the default is measured against), with ``kwargs`` on top."""
         paper = dict(schedule="paper", optimizer="adam", weight_decay=0.0, grad_clip=0.0, ema_decay=0.0,
-                     coarse_stages=False, curriculum=0.0, augment=False, bn_batches=0, warmup_steps=0, init="default")
+                     coarse_stages=False, curriculum=0.0, augment=False, bn_batches=0, warmup_steps=0, init="default",
+                     temporal_residual=False)
         return cls(**{**paper, **kwargs})
 
     @property
@@ -241,9 +247,10 @@ class TrainSettings:
                                                  num_bins=self.num_bins, temporal_cell=self.temporal_cell)
             elif self.model == "activeeventnet_plus_fusion":
                 model = ActiveEventNetPlusFusion(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins,
-                                                 modality=self.modality)
+                                                 modality=self.modality, temporal_residual=self.temporal_residual)
             else:
-                model = ActiveEventNetPlus(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins)
+                model = ActiveEventNetPlus(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins,
+                                           temporal_residual=self.temporal_residual)
         return identity_init(model) if self.init == "identity" else model
 
     def to_json(self) -> str:
@@ -253,6 +260,7 @@ class TrainSettings:
     def from_json(cls, text: str) -> "TrainSettings":
         data = json.loads(text)
         data.setdefault("init", "default")  # runs saved before identity_init existed started from PyTorch's
+        data.setdefault("temporal_residual", False)  # and before the temporal skip existed, without it
         for f in fields(cls):
             if isinstance(data.get(f.name), list):
                 data[f.name] = tuple(tuple(v) if isinstance(v, list) else v for v in data[f.name])

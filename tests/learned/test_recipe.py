@@ -224,3 +224,38 @@ def test_train_settings_init():
     assert TrainSettings.from_json(old).init == "default"  # a run saved before identity init
     with pytest.raises(ModelSettingsError, match="init must be one of"):
         TrainSettings(max_disp=48, init="zeros")
+
+
+def test_activeeventnet_plus_with_temporal_skip_starts_as_the_activeeventnet_it_is_fine_tuned_from():
+    from hybridstereo.learned import ActiveEventNetPlus
+    from hybridstereo.learned._train import TrainSettings
+
+    torch.manual_seed(0)
+    single = TrainSettings(model="activeeventnet", max_disp=48).build_model()
+    for p in single.parameters():  # trained-looking weights, not the identity start
+        p.data.add_(0.05 * torch.randn_like(p))
+    single.eval()
+    plus = TrainSettings(model="activeeventnet_plus", max_disp=48, num_bins=3).build_model()
+    left_out = plus.load_state_dict(single.state_dict(), strict=False)
+    assert sorted(left_out.missing_keys) == sorted(k for k in plus.state_dict() if k.startswith("temporal."))
+    plus.eval()
+    left, right = torch.rand(2, 3, 3, 64, 192), torch.rand(2, 3, 3, 64, 192)
+    with torch.no_grad():
+        expected = single(left[:, -1], right[:, -1])
+        torch.testing.assert_close(plus(left, right), expected, atol=1e-3, rtol=0)
+        # the skip is the only path from the reference bin: the paper's form answers differently
+        paper = ActiveEventNetPlus(max_disp=48, num_bins=3).eval()
+        paper.load_state_dict(plus.state_dict())
+        assert (paper(left, right) - expected).abs().max() > 0.1
+        # the fusion passes the reference bin through, and the earlier bins reach it once the projection moves
+        sequence = torch.rand(2, 3, 12, 16, 48)
+        torch.testing.assert_close(plus.temporal(sequence, 2), sequence[:, 2])
+        plus.temporal.project.weight.data.normal_(0, 0.5)
+        changed = sequence.clone()
+        changed[:, 0] = torch.rand_like(changed[:, 0])
+        assert (plus.temporal(changed, 2) - plus.temporal(sequence, 2)).abs().max() > 1e-2
+    saved = TrainSettings(model="activeeventnet_plus", max_disp=48).to_json()
+    assert TrainSettings.from_json(saved.replace(', "temporal_residual": true', "")).temporal_residual is False
+    assert ActiveEventNetPlus(max_disp=48).settings.temporal_residual is False  # old weight files: the paper's form
+    with pytest.raises(ModelSettingsError, match="temporal_residual must be a bool"):
+        ActiveEventNetPlus(max_disp=48, temporal_residual=1)
