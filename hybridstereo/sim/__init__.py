@@ -14,7 +14,8 @@ radtan): the events and frames are then raw, the labels stay rectified, and
 Sequences on disk (DESIGN §3): :func:`write_sequence`, :func:`simulate_dataset`, or the
 ``hybridstereo simulate`` / ``hybridstereo simulate-dataset`` commands. A real rectified pair
 (Middlebury motorcycle) becomes an active recording with :func:`stereo_pair_source` — for
-evaluation only, never for training. DESIGN §5 describes the event model and the projector.
+evaluation only, never for training; :func:`write_unseen_dataset` writes scenes no training plan uses
+(other textures, sliding layers, strong slant) for the same purpose. DESIGN §5 describes the event model and the projector.
 """
 
 from ._camera import EventCamera, event_block_reference, shot_noise_rate_hz
@@ -28,6 +29,7 @@ from ._settings import (APSSettings, EventCameraSettings, ProjectorSettings, Rig
 from ._simulate import (SimulationChunk, SimulationResult, Simulator, ideal_calibration, simulate_sequence,
                         simulation_meta)
 from ._stereo_pair import StereoPairSource, motorcycle_settings, stereo_pair_source
+from ._unseen import UNSEEN_SCENES, unseen_scene, unseen_settings, write_unseen_dataset
 
 __all__ = [
     "APSSettings", "DatasetPlan", "DotPattern", "EventCamera", "EventCameraSettings", "Motion", "PRESETS",
@@ -36,5 +38,6 @@ __all__ = [
     "StereoPairSource", "Texture", "ViewSample", "build_scene", "disparity_from_depths", "event_block_reference",
     "ideal_calibration", "make_dot_pattern", "modulation", "motorcycle_settings", "rotation_matrix",
     "sequence_name", "shot_noise_rate_hz", "simulate_dataset", "simulate_sequence", "simulation_meta",
-    "square_edges", "stereo_pair_source", "write_sequence",
+    "square_edges", "stereo_pair_source", "write_sequence", "UNSEEN_SCENES", "unseen_scene", "unseen_settings",
+    "write_unseen_dataset",
 ]
