@@ -2,7 +2,8 @@
 
 Shared layer: :class:`EventStream`, representations, geometry, metrics, viz, io.
 Classical track: :func:`sgm`, :func:`census_sgm`. Learned track: :mod:`hybridstereo.learned`.
-Simulator: :mod:`hybridstereo.sim`. Heavy areas (torch, OpenCV) import on first use.
+Simulator: :mod:`hybridstereo.sim`. Depth from a recording or live stream: :func:`run`
+(:mod:`hybridstereo.pipeline`). Heavy areas (torch, OpenCV) import on first use.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ __version__ = "0.1.0"
 
 _SUBMODULES = (
     "events", "representations", "geometry", "metrics", "viz", "io", "sim", "classical", "learned",
-    "synthetic",
+    "synthetic", "pipeline",
 )
 # public function -> module that defines it (imported lazily: OpenCV/Numba/torch are slow to load)
 _LAZY_FUNCTIONS = {
@@ -25,6 +26,8 @@ _LAZY_FUNCTIONS = {
     "census_sgm": "hybridstereo.classical",
     "SGBMMatcher": "hybridstereo.classical",
     "CensusMatcher": "hybridstereo.classical",
+    "run": "hybridstereo.pipeline",
+    "DepthPipeline": "hybridstereo.pipeline",
 }
 
 __all__ = ["DAVIS346_SIZE", "EVENT_DTYPE", "CpuInfo", "EventFormatError", "EventStream", "ShapeError",

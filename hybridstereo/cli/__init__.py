@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # sub-command modules in help order; each defines register(subparsers) -> parser with func=run(args)
-_COMMANDS = ("demo", "calib", "convert", "simulate", "simulate-dataset", "eval", "train")
+_COMMANDS = ("demo", "run", "calib", "convert", "simulate", "simulate-dataset", "eval", "train")
 EXIT_RUNTIME, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
 
 
@@ -36,13 +36,14 @@ def exit_code(exc: BaseException) -> int | None:
     from .._errors import EventFormatError, ShapeError
     from ..classical import ClassicalError
     from ..io import StorageError
+    from ..pipeline import RunError
     from ..sim import SimulationError
 
     if isinstance(exc, KeyboardInterrupt):
         return EXIT_INTERRUPTED
     if isinstance(exc, StorageError):
         return EXIT_RUNTIME
-    usage = (EventFormatError, ShapeError, ClassicalError, SimulationError, UnsupportedPrecisionError)
+    usage = (EventFormatError, ShapeError, ClassicalError, SimulationError, UnsupportedPrecisionError, RunError)
     if "hybridstereo.learned" in sys.modules:  # its errors can only come from there (importing it loads torch)
         from ..learned import MissingFramesError, MissingWeightsError, ModelSettingsError, WeightsError
 
