@@ -287,20 +287,20 @@ def open_live(left_url: str, right_url: str, *, span_us: int | None = None, t_of
     return LiveRecording(feeds, t_offset_us=t_offset_us, path=f"{left_url} + {right_url}")
 
 
-def iterate_live(pipeline, *, end_timeout_s: float | None = None):
+def iterate_live(pipeline):
     """Outputs of a pipeline over a live source, on the event clock (see the module docstring).
 
     Output times: ``times_us`` as given, or the rate grid from the first time with the needed
     history. Output t is computed once every camera's events have passed t. With
     ``settings.realtime``, when more than one output is ready the older ones are skipped
     (``pipeline.live_stats["outputs_skipped"]``). Ends at ``end_us``, at the end of ``times_us``,
-    or when every camera has been disconnected for ``end_timeout_s`` (default 1 s).
+    or when every camera has been disconnected for ``settings.disconnect_timeout_s``.
     """
     from ._pipeline import DepthFrame  # noqa: F401 - the type yielded
 
     rec = pipeline.recording
     s = pipeline.settings
-    timeout = 1.0 if end_timeout_s is None else float(end_timeout_s)
+    timeout = s.disconnect_timeout_s
     rec.wait_for_events()
     first = pipeline.first_time_us(rec.first_time_us())
     if s.start_us is not None:

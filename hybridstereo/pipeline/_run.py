@@ -53,7 +53,7 @@ def format_summary(summary: dict) -> str:
 
 def run(source, out_dir=None, *, calibration=None, right=None, settings: RunSettings | None = None,
         left_camera: str | None = None, right_camera: str | None = None, overwrite: bool = False,
-        progress: bool | None = None, echo=print, **overrides) -> dict:
+        progress: bool | None = None, echo=print, t_offset_us: int | None = None, **overrides) -> dict:
     """Disparity (and depth, with a calibration) of a recording or live stream, written to ``out_dir``.
 
     Parameters
@@ -74,6 +74,8 @@ def run(source, out_dir=None, *, calibration=None, right=None, settings: RunSett
         Progress bar (default: when stderr is a terminal; otherwise log lines).
     echo : callable
         Where the final speed line goes (``print``; None for silence).
+    t_offset_us : int, optional
+        Live sources: absolute µs of t = 0 (default: the earliest first event of the cameras).
 
     Returns
     -------
@@ -85,7 +87,7 @@ def run(source, out_dir=None, *, calibration=None, right=None, settings: RunSett
     if right is not None:
         from ._live import open_live
 
-        pipe_source = open_live(source, right, span_us=None)
+        pipe_source = open_live(source, right, span_us=None, t_offset_us=t_offset_us)
         owned = True
     else:
         pipe_source, owned = source, False

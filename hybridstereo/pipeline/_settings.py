@@ -76,6 +76,8 @@ class RunSettings:
     realtime : bool
         Live sources: skip outputs when processing falls behind the camera (events are never
         skipped); offline inputs ignore it.
+    disconnect_timeout_s : float
+        Live sources: the run ends when every camera has been disconnected this long (s).
     """
 
     method: str = "auto"
@@ -94,6 +96,7 @@ class RunSettings:
     outputs: tuple[str, ...] = OUTPUTS
     figure_every: int = 1
     realtime: bool = True
+    disconnect_timeout_s: float = 2.0
 
     def __post_init__(self):
         def setf(name, value):
@@ -136,6 +139,8 @@ class RunSettings:
             raise RunError(f"unknown outputs {unknown}; choose from {', '.join(OUTPUTS)}")
         setf("outputs", outputs)
         _positive_int("figure_every", self.figure_every, allow_none=False)
+        setf("disconnect_timeout_s", _positive_float("disconnect_timeout_s", self.disconnect_timeout_s,
+                                                     allow_none=False))
 
     @property
     def period_us(self) -> int | None:
