@@ -143,4 +143,6 @@ def test_a_disconnect_is_survived_and_reported(tmp_path, low_rate_pair):
     assert live["events_received"] == sum(counts)  # the second publisher waits for both readers (a camera would not)
     times = [f.t_us for f in result["frames"]]
     assert times and max(times) > 300_000  # outputs after the reconnect
-    assert len(times) + result["skipped"]["behind"] == len(range(times[0], max(times) + 1, 100_000))
+    assert all((t - times[0]) % 100_000 == 0 for t in times)  # the rate grid on the event clock
+    # outputs the run fell behind on were skipped and counted (the first ones may come before times[0])
+    assert len(times) + result["skipped"]["behind"] >= len(range(times[0], max(times) + 1, 100_000))
