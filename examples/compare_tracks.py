@@ -18,8 +18,8 @@ from pathlib import Path
 
 import torch
 
-from hybridstereo.evaluation import EvalSettings, find_sequences, make_method, markdown_report, run_evaluation
-from hybridstereo.evaluation._figures import FigureCollector
+from hybridstereo.evaluation import (EvalSettings, FigureCollector, find_sequences, make_method, markdown_report,
+                                     run_evaluation)
 from hybridstereo.sim import SimulationSettings, sequence_name, write_sequence
 
 CLASSICAL = ("sgbm", "sgm_recon", "census", "census_pattern")

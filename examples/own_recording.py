@@ -1,16 +1,17 @@
-"""Disparity and depth from your own stereo event recording.
+"""Disparity and depth from your own stereo event recording: a thin use of :func:`hybridstereo.run`.
 
-    python examples/own_recording.py REC --calibration CALIB --out DIR [--method census_pattern]
+    python examples/own_recording.py REC --calibration CALIB --out DIR [--method census_pattern] [--rate 20]
 
-REC is anything :func:`hybridstereo.io.open` reads (stereo AEDAT4, ROS bag with
-/dvs/left|right/events, DSEC-style h5 or sequence folder); CALIB is a DSEC
-``cam_to_cam.yaml``, a Kalibr camchain YAML or a dv-processing calibration (JSON/XML).
-Events are rectified with forward tables (DESIGN §2), binned at ``--rate-hz`` over
-``--window-ms``, matched, and written as PNG panels (events | disparity | depth) plus an
-MJPG video. Without a recording of your own::
+REC is anything :func:`hybridstereo.io.open` reads (an AEDAT4 from DV with serial camera names, a ROS
+bag, a DSEC h5, a sequence folder); CALIB is a dv-processing calibration (JSON/XML), a DSEC
+``cam_to_cam.yaml`` or a Kalibr camchain. The command line does the same::
 
-    python examples/own_recording.py --make-sample out/sample     # simulator → stereo AEDAT4 + calibration
-    python examples/own_recording.py out/sample/stereo.aedat4 --calibration out/sample/cam_to_cam.yaml \
+    hybridstereo run REC --calibration CALIB --out DIR --method census_pattern --rate 20
+
+Without a recording of your own::
+
+    python examples/own_recording.py --make-sample out/sample     # simulator → DV-style AEDAT4 + calibration.json
+    python examples/own_recording.py out/sample/stereo.aedat4 --calibration out/sample/calibration.json \\
         --out out/own_recording
 """
 
@@ -21,103 +22,64 @@ from pathlib import Path
 
 import numpy as np
 
-import hybridstereo.io as hio
-from hybridstereo.evaluation import METHOD_NAMES, make_method
-from hybridstereo.geometry import CalibrationError, StereoCalibration, StereoRectifier, disparity_to_depth
-from hybridstereo.representations import count_image
-from hybridstereo.viz import colorize_disparity, colorize_events, make_panel, save_png
+import hybridstereo as hs
+
+SERIALS = ("DAVIS346_00000499", "DAVIS346_00000500")
 
 
-def load_calibration(path: Path) -> StereoCalibration:
-    """DSEC cam_to_cam.yaml, Kalibr camchain YAML, or a dv-processing calibration file."""
-    if path.suffix in (".json", ".xml"):
-        return StereoCalibration.from_dv_calibration(path)
-    try:
-        return StereoCalibration.from_yaml(path)
-    except CalibrationError:
-        return StereoCalibration.from_kalibr(path)
+def write_dv_calibration(calibration, path, names=SERIALS) -> None:
+    """A calibration as dv-processing writes it (``CalibrationSet`` JSON with the cameras' serial names)."""
+    import dv_processing as dv
+
+    c = calibration
+    to_right = np.eye(4, dtype=np.float32)
+    to_right[:3, :3], to_right[:3, 3] = c.R, c.T
+    cs = dv.camera.CalibrationSet()
+    for i, (K, d, position, tr) in enumerate(((c.K_left, c.dist_left, "left", np.eye(4, dtype=np.float32)),
+                                              (c.K_right, c.dist_right, "right", to_right))):
+        cs.addCameraCalibration(dv.camera.calibrations.CameraCalibration(
+            names[i], position, i == 0, c.size, (float(K[0, 2]), float(K[1, 2])), (float(K[0, 0]), float(K[1, 1])),
+            [float(v) for v in d], dv.camera.DistortionModel.RADIAL_TANGENTIAL,
+            dv.kinematics.Transformationf(0, tr), None))
+    cs.writeToFile(str(path))
 
 
 def make_sample(out: Path) -> None:
-    """Simulate 1 s of the indoor scene and store it as a stereo AEDAT4 file with its calibration."""
+    """Simulate 1 s of the indoor scene; store it as DV does: AEDAT4 by dv-processing, serial names, JSON calibration."""
     from hybridstereo.io.aedat4 import Aedat4Writer
     from hybridstereo.sim import SimulationSettings, simulate_sequence
 
     result = simulate_sequence(SimulationSettings.from_preset("indoor", duration_s=1.0, seed=0))
     out.mkdir(parents=True, exist_ok=True)
     size = (result.left.width, result.left.height)
-    with Aedat4Writer(out / "stereo.aedat4", {"DAVIS346_LEFT": size, "DAVIS346_RIGHT": size},
+    with Aedat4Writer(out / "stereo.aedat4", {SERIALS[0]: size, SERIALS[1]: size}, backend="dv",
                       overwrite=True) as writer:
-        writer.append_events("DAVIS346_LEFT", result.left)
-        writer.append_events("DAVIS346_RIGHT", result.right)
-    result.calibration.to_yaml(out / "cam_to_cam.yaml")
-    print(f"wrote {out / 'stereo.aedat4'} ({len(result.left)} + {len(result.right)} events) and cam_to_cam.yaml")
-
-
-def run(args) -> None:
-    recording = hio.open(args.recording)
-    calibration = load_calibration(Path(args.calibration))
-    rectifier = StereoRectifier(calibration)
-    method = make_method(args.method, max_disp=args.max_disp)
-    window_us = int(args.window_ms * 1000)
-    period_us = int(1e6 / args.rate_hz)
-    start_us = int(args.start_s * 1e6) + max(window_us, method.num_bins * window_us)
-    end_us = int(recording.events("left").t[-1]) if args.duration_s is None else \
-        start_us + int(args.duration_s * 1e6)
-    meta = {"projector_frequency_hz": args.f_mod} if args.f_mod else {}
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    video = None
-    for k, t in enumerate(range(start_us, end_us + 1, period_us)):
-        first = max(0, t - max(method.num_bins * window_us, window_us + method.history_us))
-        left, right, dropped = rectifier.rectify(recording.events("left", first, t),
-                                                 recording.events("right", first, t))
-        disparity = method.run(left, right, t, window_us, meta)
-        depth_m = disparity_to_depth(disparity, focal_px=calibration.focal_px, baseline_m=calibration.baseline_m)
-        panel = make_panel([
-            {"image": colorize_events(count_image(left.window(t - window_us, t))), "title": f"events t={t / 1e6:.3f} s"},
-            {"image": colorize_disparity(disparity, max_disp=args.max_disp), "title": f"disparity ({args.method})"},
-            {"image": colorize_disparity(depth_m, max_disp=args.max_depth_m),
-             "title": f"depth (0-{args.max_depth_m:g} m)"},
-        ])
-        save_png(out / f"{k:06d}.png", panel)
-        np.save(out / f"{k:06d}_depth_m.npy", depth_m.astype(np.float32))
-        if video is None:
-            import cv2
-
-            video = cv2.VideoWriter(str(out / "depth.avi"), cv2.VideoWriter_fourcc(*"MJPG"), args.rate_hz,
-                                    (panel.shape[1], panel.shape[0]))
-        video.write(np.ascontiguousarray(panel[..., ::-1]))
-        valid = np.isfinite(depth_m)
-        print(f"t={t / 1e6:.3f} s: {valid.mean():.1%} of pixels answered, median depth "
-              f"{np.nanmedian(depth_m) if valid.any() else float('nan'):.2f} m, "
-              f"dropped by rectification {dropped['left']}/{dropped['right']}")
-    if video is not None:
-        video.release()
-    print(f"wrote PNGs, depth .npy files and depth.avi to {out}")
+        writer.append_events(SERIALS[0], result.left)
+        writer.append_events(SERIALS[1], result.right)
+    write_dv_calibration(result.calibration, out / "calibration.json")
+    print(f"wrote {out / 'stereo.aedat4'} ({len(result.left)} + {len(result.right)} events) and calibration.json "
+          f"(projector at {result.meta.get('projector_frequency_hz')} Hz)")
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("recording", nargs="?", help="stereo recording (AEDAT4, bag, h5, sequence folder)")
-    parser.add_argument("--calibration", help="cam_to_cam.yaml, Kalibr camchain or dv-processing calibration")
+    parser.add_argument("--calibration", help="dv-processing JSON/XML, cam_to_cam.yaml or Kalibr camchain")
     parser.add_argument("--out", default="out/own_recording")
-    parser.add_argument("--method", default="census_pattern", choices=METHOD_NAMES)
-    parser.add_argument("--max-disp", type=int, default=96, help="classical search range (px)")
-    parser.add_argument("--max-depth-m", type=float, default=4.0, help="colour range of the depth maps (m)")
-    parser.add_argument("--window-ms", type=float, default=50.0, help="bin length (ms)")
-    parser.add_argument("--rate-hz", type=float, default=20.0, help="depth maps per second")
-    parser.add_argument("--start-s", type=float, default=0.0)
-    parser.add_argument("--duration-s", type=float, default=None)
+    parser.add_argument("--method", default="census_pattern", help="a method of hybridstereo.evaluation, or auto")
+    parser.add_argument("--rate", type=float, default=20.0, help="depth maps per second")
     parser.add_argument("--f-mod", type=float, default=None, help="projector frequency (Hz) if known")
-    parser.add_argument("--make-sample", metavar="DIR", help="write a simulated stereo AEDAT4 + calibration and exit")
+    parser.add_argument("--max-depth-m", type=float, default=4.0, help="colour range of the depth maps (m)")
+    parser.add_argument("--make-sample", metavar="DIR", help="write a simulated DV-style recording + calibration")
     args = parser.parse_args(argv)
     if args.make_sample:
         make_sample(Path(args.make_sample))
-    elif args.recording and args.calibration:
-        run(args)
+    elif args.recording:
+        result = hs.run(args.recording, args.out, calibration=args.calibration, method=args.method,
+                        rate_hz=args.rate, f_mod_hz=args.f_mod, max_depth_m=args.max_depth_m, overwrite=True)
+        print(f"see {result['run_json']} and the figures, depth and video beside it")
     else:
-        parser.error("give RECORDING and --calibration, or --make-sample DIR")
+        parser.error("give RECORDING (and --calibration), or --make-sample DIR")
 
 
 if __name__ == "__main__":
