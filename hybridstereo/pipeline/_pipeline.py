@@ -177,7 +177,7 @@ class DepthPipeline:
     Examples
     --------
     >>> from hybridstereo.pipeline import DepthPipeline  # doctest: +SKIP
-    >>> with DepthPipeline("rec.aedat4", calibration="calib.json", method="census", rate_hz=10) as p:
+    >>> with DepthPipeline("rec.aedat4", calibration="calib.json", method="census", rate_hz=10) as p:  # doctest: +SKIP
     ...     for frame in p:
     ...         print(frame.t_us, frame.density)
     """
