@@ -12,13 +12,21 @@ the label's), a seed disparity ``[B, H, W]`` (px, NaN = none; e.g. census_patter
    or the coarse estimate far from seeds): the right features are sampled at ``x − d/4`` (bilinear)
    and compared with group-wise correlation, per bin; a recurrent cell (:mod:`._temporal`) fuses the
    T bands.
-5. The band's own answer (its soft-argmin, relative to the filled seed) enters the residual through a
-   learned gain, and a small encoder–decoder at 1/4 resolution, reading the fused band, that answer,
-   the reference bin's features and the seed's maps, adds a residual and gives a confidence logit; a
-   full-resolution head adds an edge-aware residual. The gain and both residual layers start at 0, so
-   an **untrained network returns the filled seed** (where an image has no seed at all, the coarse
-   estimate). The gain is the short path that lets training start from matching (measured on one
-   fixed batch: without it 200 steps take the error from 1.91 to 1.50 px).
+5. A U-Net (:class:`_SeedUNet`) adds a full-resolution residual and gives a confidence logit: its
+   encoder reads the reference bin's event image and the seed's maps at full resolution; the fused
+   band, the band's own answer (its soft-argmin around the centre) and the reference features join at
+   1/4 through a zero-initialised 1×1 convolution; its decoder returns to full resolution with skips.
+   The residual layer starts at 0, so an **untrained network returns the filled seed** (where an image
+   has no seed at all, the coarse estimate). Gradients are kept apart: the refinement reads the
+   matching context detached from the features (which learn from the coarse and band losses only), and
+   the confidence head reads the U-Net's last features detached.
+
+Why (measured on simulated seeds: 96×192 crops of ``sim_v3`` + 30 % curriculum, batch 4, AdamW 1e-3,
+1 AMD EPYC thread; mean EPE over steps 126–150, the filled seed 2.012 px): a refinement at 1/4
+resolution with a small full-resolution edge head and a learned gain on the band's answer, 2.005 (it
+did not learn); this U-Net with all gradients shared, 1.971; with the context detached, 1.961; with
+the confidence loss also kept off the trunk, 1.897; trained on the disparity loss alone, 1.881; a plain
+full-resolution U-Net on the seed maps alone, 1.805.
 
 Output: dense disparity ``[B, H, W]`` (px) and confidence ``[B, H, W]`` in (0, 1).
 """
@@ -104,42 +112,45 @@ def band_correlation(left: torch.Tensor, right: torch.Tensor, centre: torch.Tens
     return (lg * rg).mean(dim=2).reshape(n, groups * k, h, w)
 
 
-class _Refinement(nn.Module):
-    """Encoder–decoder at 1/4 resolution: ``[N, C_in, h, w]`` → residual (px) and confidence logit, ``[N, h, w]`` each."""
+class _SeedUNet(nn.Module):
+    """Residual (px) and confidence logit ``[N, H, W]`` from full-resolution seed maps and 1/4-resolution context.
 
-    def __init__(self, in_channels: int, width: int = 48):
+    A U-Net over the reference bin's event image and the seed's maps (filled disparity, validity,
+    confidence, distance): two 3×3 convolutions per level at 1, 1/2 and 1/4 resolution, a decoder with
+    skips back to full resolution, so corrections follow the event image's edges. The matching context
+    (fused band, its answer, the reference features, pooled maps) joins at 1/4 through a 1×1
+    convolution that starts at 0, like the residual layer: the untrained network returns the filled seed,
+    and early training is that of the plain U-Net, which learns from the seed maps alone, before the
+    matching features are useful.
+    """
+
+    def __init__(self, image_channels: int, context_channels: int, width: int = 32):
         super().__init__()
-        self.stem = nn.Sequential(*conv_bn(in_channels, width, 1), nn.ReLU(inplace=True), MBV2(width, width, expansion=2))
-        self.down = nn.Sequential(MBV2(width, 2 * width, stride=2, expansion=2), MBV2(2 * width, 2 * width, expansion=2))
-        self.up = nn.Sequential(nn.ConvTranspose2d(2 * width, width, 3, stride=2, padding=1, output_padding=1,
-                                                   bias=False), nn.BatchNorm2d(width))
-        self.fuse = MBV2(width, width, expansion=2)
+        seed_maps = 4  # filled / max_disp, validity, confidence, distance / _FAR_PX
+        block = lambda i, o, stride=1: [*conv_bn(i, o, 3, stride=stride), nn.ReLU(inplace=True)]  # noqa: E731
+        self.enc1 = nn.Sequential(*block(image_channels + seed_maps, width), *block(width, width))
+        self.enc2 = nn.Sequential(*block(width, 2 * width, 2), *block(2 * width, 2 * width))
+        self.enc4 = nn.Sequential(*block(2 * width, 2 * width, 2), *block(2 * width, 2 * width))
+        self.context = nn.Conv2d(context_channels, 2 * width, 1)
+        self.mid = nn.Sequential(*block(2 * width, 2 * width))
+        self.dec2 = nn.Sequential(*block(4 * width, 2 * width))
+        self.dec1 = nn.Sequential(*block(3 * width, width))
         self.residual = nn.Conv2d(width, 1, 3, padding=1)
         self.confidence = nn.Conv2d(width, 1, 3, padding=1)
-        nn.init.zeros_(self.residual.weight)
-        nn.init.zeros_(self.residual.bias)
+        for layer in (self.context, self.residual):
+            nn.init.zeros_(layer.weight)
+            nn.init.zeros_(layer.bias)
 
-    def forward(self, x):
-        x0 = self.stem(x)
-        x = self.fuse(F.relu(self.up(self.down(x0)) + x0))
-        return self.residual(x)[:, 0], self.confidence(x)[:, 0]
-
-
-class _EdgeHead(nn.Module):
-    """Full-resolution residual from the upsampled disparity and the reference bin's event image."""
-
-    def __init__(self, in_channels: int, width: int = 16):
-        super().__init__()
-        self.net = nn.Sequential(nn.Conv2d(in_channels + 4, width, 3, padding=1), nn.ReLU(inplace=True),
-                                 nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True),
-                                 nn.Conv2d(width, 1, 3, padding=1))
-        nn.init.zeros_(self.net[-1].weight)
-        nn.init.zeros_(self.net[-1].bias)
-
-    def forward(self, image, disparity, validity, confidence, max_disp: int):
-        x = torch.cat((image, (disparity / max_disp)[:, None], validity[:, None], confidence[:, None],
-                       torch.ones_like(validity)[:, None]), dim=1)
-        return self.net(x)[:, 0]
+    def forward(self, full, context):
+        """``full``: ``[N, C_img + 4, H, W]``; ``context``: ``[N, C_ctx, H/4, W/4]``."""
+        e1 = self.enc1(full)
+        e2 = self.enc2(e1)
+        x4 = self.mid(self.enc4(e2) + self.context(context))
+        up = lambda x, ref: F.interpolate(x, size=ref.shape[-2:], mode="bilinear", align_corners=False)  # noqa: E731
+        d2 = self.dec2(torch.cat((up(x4, e2), e2), dim=1))
+        d1 = self.dec1(torch.cat((up(d2, e1), e1), dim=1))
+        # the confidence head reads the trunk detached: its loss must not pull on the residual's features
+        return self.residual(d1)[:, 0], self.confidence(d1.detach())[:, 0]
 
 
 class ActiveEventNetPlusSeeded(nn.Module):
@@ -159,13 +170,11 @@ class ActiveEventNetPlusSeeded(nn.Module):
         self.coarse = CostVolume(s.num_disp, kind="correlation")
         self.coarse_scale = nn.Parameter(torch.tensor(10.0))  # correlation → logits
         self.band_scale = nn.Parameter(torch.tensor(10.0))
-        self.band_gain = nn.Parameter(torch.zeros(()))  # weight of the band's own answer; 0: start at the seed
         self.register_buffer("offsets", torch.arange(-s.band_px, s.band_px + 1, dtype=torch.float32), persistent=False)
         band_channels = s.groups * len(self.offsets)
         self.temporal = TemporalFusion(band_channels, s.hidden, cell=s.temporal_cell)
         aux = 6  # band offset, centre − fill, seed validity, confidence, distance, fill (all pooled)
-        self.refine = _Refinement(band_channels + s.feature_channels + aux)
-        self.edge = _EdgeHead(s.in_channels)
+        self.refine = _SeedUNet(s.in_channels, band_channels + s.feature_channels + aux)
 
     def _check(self, left, right, seed, seed_confidence):
         for name, x in (("left", left), ("right", right)):
@@ -224,19 +233,21 @@ class ActiveEventNetPlusSeeded(nn.Module):
         centre = torch.where(dist_q <= s.near_px, fill_q, coarse_q[:, None].detach())
         bands = band_correlation(fl.flatten(0, 1), fr.flatten(0, 1), centre.repeat_interleave(t, 0), self.offsets,
                                  s.groups)
-        fused = self.temporal(bands.unflatten(0, (b, t)))
+        # the refinement reads the matching context detached: the features learn from their own losses
+        # (coarse, band) and the refinement (temporal cell included) learns to read them (module docstring)
+        fused = self.temporal(bands.detach().unflatten(0, (b, t)))
         k = len(self.offsets)
         band_mean = bands.unflatten(0, (b, t))[:, -1].reshape(b, s.groups, k, h, w).mean(1)
         probs = torch.softmax(band_mean * self.band_scale, dim=1)
         band_offset = (probs * self.offsets.reshape(1, -1, 1, 1)).sum(1, keepdim=True)  # px
         aux = torch.cat((band_offset / s.band_px, (centre - fill_q) / s.band_px, pool(valid.float()), pool(conf),
                          dist_q / _FAR_PX, fill_q / s.max_disp), dim=1)
-        residual_q, logit_q = self.refine(torch.cat((fused, fl[:, -1], aux), dim=1))
-        residual_q = residual_q + self.band_gain * (centre - fill_q + band_offset)[:, 0]
+        full = torch.cat((left[:, -1], (filled / s.max_disp)[:, None], valid.float()[:, None], conf[:, None],
+                          (distance / _FAR_PX)[:, None]), dim=1)
+        residual, logit = self.refine(full, torch.cat((fused, fl[:, -1].detach(), aux.detach()), dim=1))
         up = lambda x: F.interpolate(x[:, None], size=(height, width), mode="bilinear", align_corners=False)[:, 0]  # noqa: E731
-        disparity = filled + up(residual_q)
-        disparity = disparity + self.edge(left[:, -1], disparity, valid.float(), conf, s.max_disp)
-        confidence = torch.sigmoid(up(logit_q))
+        disparity = filled + residual
+        confidence = torch.sigmoid(logit)
         if stages == "last":
             return disparity, confidence
         return disparity, confidence, coarse, up((centre + band_offset)[:, 0])

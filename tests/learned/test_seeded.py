@@ -90,7 +90,7 @@ def test_seeded_network_learns_to_beat_a_noisy_seed():
     net.eval()
     with torch.no_grad():
         end = float((net(left, right, seed)[0] - gt).abs().mean())
-    assert end < 0.92 * start, (start, end)  # measured: 1.91 → 1.64 px in 75 steps
+    assert end < 0.6 * start, (start, end)  # measured: 1.91 → 0.84 px in 80 steps (the 1/4-resolution refinement: 1.64)
 
 
 def test_seeded_network_rejects_bad_input():
