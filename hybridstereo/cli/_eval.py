@@ -46,8 +46,7 @@ def run(args) -> int:
 
     from .._errors import ShapeError
     from ..evaluation import EvalSettings, find_sequences, run_evaluation, write_reports
-    from ..evaluation._figures import FigureCollector
-    from ..evaluation._methods import make_method
+    from ..evaluation import FigureCollector, make_method
 
     weights = dict(args.weights)
     unused = sorted(set(weights) - set(args.methods))
@@ -61,9 +60,20 @@ def run(args) -> int:
     out = Path(args.out)
     figures = FigureCollector(out / "figures", figure_labels) if figure_labels else None
     sequences = find_sequences(args.data, split=args.split, paper_variant=args.paper_variant)
-    rows = run_evaluation(sequences, methods, out, settings,
-                          progress=lambda work: tqdm(work, desc="sequence × method", unit="run"),
-                          on_prediction=figures)
+    labels = tqdm(desc="labels", unit="label", position=1, leave=False)  # per-label progress inside each run
+
+    def on_prediction(sequence, method, index, recording, pred):
+        labels.set_postfix_str(f"{sequence} · {method.name}", refresh=False)
+        labels.update(1)
+        if figures is not None:
+            figures(sequence, method, index, recording, pred)
+
+    try:
+        rows = run_evaluation(sequences, methods, out, settings,
+                              progress=lambda work: tqdm(work, desc="sequence × method", unit="run", position=0),
+                              on_prediction=on_prediction)
+    finally:
+        labels.close()
     if figures is not None:
         figures.write()
     threads = torch.get_num_threads()

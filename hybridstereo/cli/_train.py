@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import re
+from pathlib import Path
 
 from ._args import device, int_list, non_negative_float, non_negative_int, positive_float, positive_int
 
@@ -84,6 +85,9 @@ def register(subparsers):
 
 
 def run(args) -> int:
+    import logging
+    import sys
+
     import torch
 
     from ..learned._train import TrainSettings, parse_budget, train
@@ -104,9 +108,13 @@ def run(args) -> int:
         lr_milestones=args.lr_milestones, crop_schedule=args.crop_schedule, precision=args.precision, seed=args.seed,
         val_every=args.val_every, val_max_samples=args.val_samples, checkpoint_every_s=args.checkpoint_every,
         total_steps=args.steps, **extra)
+    if not sys.stderr.isatty():  # no progress bar: log lines report the run (cache, validations, checkpoints)
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     steps, minutes = parse_budget(args.budget)
     summary = train(settings, args.data, args.out, cache_dir=args.cache, budget_steps=steps, budget_minutes=minutes,
                     device=args.device, init_weights=args.init_weights)
     print(f"{summary['out_dir']}: step {summary['step']}/{summary['total_steps']}, last loss {summary['last_loss']:.4f}, "
           f"best val EPE {summary['best_val_epe']:.4f} ({summary['precision']})")
+    best = Path(summary["out_dir"]) / "best.safetensors"
+    print(f"best weights: {best}" if best.is_file() else "best weights: none yet (no validation has run)")
     return 0

@@ -34,22 +34,26 @@ class FigureCollector:
         cell["preds"][method.name] = pred
 
     def write(self) -> list[Path]:
-        """Write ``<folder>/<sequence>__<index>.png`` for every collected label."""
-        from ..viz import colorize_disparity, error_map, save_panel
+        """Write ``<folder>/<sequence>__<index>.png`` for every collected label.
+
+        Panels: left events, ground truth, a disparity colour bar (px; black = no answer / no ground truth),
+        then per method its disparity and its KITTI error map (blue small, red a D1 outlier, grey = valid
+        ground truth the method left unanswered, black = no ground truth), at most 6 panels per row.
+        """
+        from ..viz import colorbar, colorize_disparity, error_map, save_panel
 
         paths = []
         for (sequence, index), cell in sorted(self._cells.items()):
             gt = cell["gt"]
             finite = gt[np.isfinite(gt)]
             max_disp = float(np.percentile(finite, 99)) * 1.1 if finite.size else 64.0
-            row1 = [{"image": cell["events"], "title": "left events"},
-                    {"image": colorize_disparity(gt, max_disp=max_disp), "title": "ground truth"}]
-            row2 = []
+            height = cell["events"].shape[0]
+            panels = [{"image": cell["events"], "title": "left events"},
+                      {"image": colorize_disparity(gt, max_disp=max_disp), "title": "ground truth (black: none)"},
+                      {"image": colorbar(max_disp=max_disp, height_px=height, width_px=72), "title": "px"}]
             for name, pred in cell["preds"].items():
-                row1.append({"image": colorize_disparity(pred, max_disp=max_disp), "title": name})
-                row2.append({"image": error_map(pred, gt), "title": f"{name} error"})
-            blank = np.full_like(cell["events"], 255)
-            images = row1 + [{"image": blank, "title": ""}] * 2 + row2
+                panels.append({"image": colorize_disparity(pred, max_disp=max_disp), "title": name})
+                panels.append({"image": error_map(pred, gt), "title": f"{name} error (grey: no answer)"})
             path = self.folder / f"{sequence.replace('/', '__')}__{index:06d}.png"
-            paths.append(save_panel(path, images, ncols=len(row1)))
+            paths.append(save_panel(path, panels, ncols=min(6, len(panels))))
         return paths

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,9 @@ import torch
 
 from ._errors import ModelSettingsError
 from ._frames import select_frames
+
+log = logging.getLogger("hybridstereo.train")
+
 
 @contextlib.contextmanager
 def keep_torch_threads():
@@ -122,7 +126,10 @@ def _precompute_split(dataset_root, split, cache_dir, *, window_us, num_bins, re
         raise FileNotFoundError(f"{src}: no sequence folders (write a dataset with `hybridstereo simulate-dataset`)")
     lefts, rights, disps, samples = [], [], [], []
     frames = {"frames_left": [], "frames_right": [], "frame_age_us": []}
-    for seq_dir in sequences:
+    log.info("caching %s: %d sequences into %s (window %d µs, %d bins, %s)", src, len(sequences), out, window_us,
+             num_bins, representation)
+    for k, seq_dir in enumerate(sequences):
+        log.info("caching %s (%d/%d)", seq_dir.name, k + 1, len(sequences))
         seq = open_sequence(seq_dir)
         size = tuple(seq.sensor_size)
         if samples and size != first_size:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import os
 import sys
@@ -55,6 +56,7 @@ TRAINABLE = ("activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusio
 CHECKPOINT = "checkpoint.pt"
 BEST = "best.safetensors"
 METRICS = "metrics.csv"
+log = logging.getLogger("hybridstereo.train")
 
 
 @dataclass(frozen=True)
@@ -603,6 +605,8 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
                         save_weights(validated, out / BEST, metadata={
                             "val_epe": val, "step": step, "train_settings": settings.to_json(),
                             "precision": precision, "cpu": cpu_info().describe()})
+                    log.info("step %d/%d: validation EPE %.4f px (best %.4f, %s)", step, total, val_epe, best,
+                             out / BEST)
                     model.train()
             if writer:
                 writer.writerow([step, epoch, f"{lr:.3g}", f"{last_loss:.5f}", *(f"{s:.5f}" for s in stages),
@@ -614,6 +618,9 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
             if rank == 0 and time.monotonic() - last_ckpt >= settings.checkpoint_every_s:
                 _save_checkpoint(ckpt_path, state(), settings, precision)
                 last_ckpt = time.monotonic()
+                if disable or (disable is None and not sys.stderr.isatty()):  # off a terminal the log reports progress
+                    log.info("step %d/%d: loss %.4f, lr %.3g, %.1f CPU-min; checkpoint %s", step, total, last_loss,
+                             lr, (time.process_time() - cpu_start) / 60, ckpt_path)
         if rank == 0:
             _save_checkpoint(ckpt_path, state(), settings, precision)
     finally:

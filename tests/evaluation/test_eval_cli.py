@@ -2,11 +2,12 @@
 
 import csv
 
+import cv2
 import numpy as np
 import pytest
 
 from hybridstereo.cli import main
-from hybridstereo.evaluation._methods import make_method
+from hybridstereo.evaluation import make_method
 from hybridstereo.io.dataset import SequenceWriter
 from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
 
@@ -37,7 +38,10 @@ def test_eval_writes_tables_and_figures(dataset, tmp_path):
         assert r["sequence"] == "test/plane"
         assert float(r["epe"]) < 1.0 and float(r["density"]) > 0.3 and float(r["ms"]) > 0
     assert "### Overall" in (out / "results.md").read_text()
-    assert (out / "figures" / "test__plane__000001.png").stat().st_size > 0
+    figure = out / "figures" / "test__plane__000001.png"
+    image = cv2.imread(str(figure))
+    # 7 panels (events, ground truth, colour bar, 2 × (disparity, error)) wrap to two rows of at most 6
+    assert 6 * 128 < image.shape[1] < 7 * 128 and 2 * 80 < image.shape[0] < 3 * 80 + 100, image.shape
 
 
 def test_unknown_method_is_a_clear_error():

@@ -121,9 +121,12 @@ def test_resume_keeps_the_precision_the_run_started_with(dataset, tmp_path, monk
     assert resumed["precision"] == "fp32" and resumed["step"] == 2
 
 
-def test_plus_trains_and_cli(dataset, tmp_path):
+def test_plus_trains_and_cli(dataset, tmp_path, capsys, caplog):
+    import logging
+
     from hybridstereo.cli import main
 
+    caplog.set_level(logging.INFO, logger="hybridstereo.train")
     out = tmp_path / "plus"
     rc = main(["train", "--data", str(dataset), "--out", str(out), "--model", "activeeventnet_plus",
                "--num-bins", "2", "--max-disp", "16", "--batch-size", "2", "--crop-schedule", "0:32x48",
@@ -131,6 +134,10 @@ def test_plus_trains_and_cli(dataset, tmp_path):
     assert rc == 0
     assert json.loads((out / "settings.json").read_text())["model"] == "activeeventnet_plus"
     assert (out / "best.safetensors").is_file()
+    assert f"best weights: {out / 'best.safetensors'}" in capsys.readouterr().out  # train ends by naming them
+    messages = [r.getMessage() for r in caplog.records]
+    assert any(m.startswith("step 1/") and "validation EPE" in m for m in messages), messages  # off a terminal
+    assert any(m.startswith("caching ") for m in messages), messages
 
 
 def test_settings_and_budget_validation():
