@@ -129,3 +129,20 @@ def test_unknown_cameras_and_bad_settings_are_named(dv_recording, tmp_path, caps
     assert code == 2 and "line 2: expected an integer time in µs, got 'soon'" in capsys.readouterr().err
     code = main(["run", str(root / "stereo.aedat4"), "--out", str(tmp_path / "y"), "--method", "sgbm"])
     assert code == 2 and "pass --left NAME --right NAME" in capsys.readouterr().err
+
+
+def test_network_maps_equal_eval_within_1e4_px(dv_recording, tmp_path):
+    from hybridstereo.learned import shipped_weights_path
+
+    if not shipped_weights_path("activeeventnet").is_file():
+        pytest.skip("no shipped ActiveEventNet weights")
+    root, _, _, _ = dv_recording
+    times = LABELS_US[1:3]
+    preds = _eval_predictions(root / "seq", "activeeventnet", tmp_path)
+    with DepthPipeline(root / "stereo.aedat4", calibration=root / "calibration.json", method="activeeventnet",
+                       times_us=times, window_us=50_000) as pipeline:
+        frames = list(pipeline)
+    assert [f.t_us for f in frames] == list(times)
+    for f in frames:
+        assert np.isfinite(f.disparity).all()  # a network answers every pixel
+        np.testing.assert_allclose(f.disparity, preds[f.t_us], rtol=0, atol=1e-4)
