@@ -8,13 +8,14 @@ from ._args import device, int_list, key_value, name_list, positive_float, posit
 
 
 def register(subparsers):
-    from ..evaluation._methods import CLASSICAL_MAX_DISP, METHOD_NAMES
+    from ..evaluation import CLASSICAL_MAX_DISP, METHOD_NAMES
 
     p = subparsers.add_parser("eval", help="run disparity methods over a dataset and write results.csv/.md")
     p.add_argument("--data", required=True, help="dataset root, split folder or one sequence folder")
     p.add_argument("--methods", type=name_list(METHOD_NAMES), default="sgbm,census_pattern",
                    help=f"comma-separated, from: {','.join(METHOD_NAMES)} (census = census SGM on count images, "
                         "census_pattern = on lock-in pattern images; sgm_recon = SGBM on reconstructions; "
+                        "activeeventnet_plus_seeded = census_pattern refined and completed by the seeded network; "
                         "*_guided = the network guided by census_pattern's answers; activeeventnet_plus_fusion = "
                         "events + APS frames, see --modality/--frame-rate)")
     p.add_argument("--out", required=True, help="output folder (reruns resume from out/partial)")

@@ -111,18 +111,21 @@ def _learned(model: str, *, weights=None, precision: str = "auto", device: str =
     n_params = sum(p.numel() for p in network.parameters())
     network = prepare_for_inference(network, precision).to(device)
 
+    seeded = model == "activeeventnet_plus_seeded"
+
     def run(left, right, t_us, window_us, meta):
         hints = confidence = None
-        if guided:  # census_pattern first; its answers (and confidence) guide the network (GuidanceSettings.where)
+        if guided or seeded:  # census_pattern first: its answers guide the network, or seed the seeded one
             hints, confidence = classical_hints(left, right, t_us, window_us, method="census_pattern",
                                                 f_mod=meta.get("projector_frequency_hz"), max_disp=max_disp)
         return predict(left, right, model=network, times_us=t_us, window_us=window_us, precision=precision,
                        device=device, hints=hints, hint_confidence=confidence,
                        guidance=guidance if guided else None)
 
-    # guided: census_pattern estimates each bin's projector phase from the 0.5 s before its end
-    return StreamMethod(f"{model}_guided" if guided else model, run, history_us=500_000 if guided else 0,
-                        num_bins=num_bins, parameters=n_params, device=str(device), precision=precision)
+    # census_pattern estimates each bin's projector phase from the 0.5 s before its end
+    return StreamMethod(f"{model}_guided" if guided else model, run,
+                        history_us=500_000 if guided or seeded else 0, num_bins=num_bins, parameters=n_params,
+                        device=str(device), precision=precision)
 
 
 @dataclasses.dataclass
@@ -235,7 +238,8 @@ def _fusion(*, weights=None, precision: str = "auto", device: str = "cpu", modal
 
 #: Method name → factory; factories take the options of :func:`make_method`.
 METHOD_NAMES = ("sgbm", "sgm_recon", "census", "census_pattern", "activeeventnet", "activeeventnet_plus",
-                "activeeventnet_guided", "activeeventnet_plus_guided", "activeeventnet_plus_fusion")
+                "activeeventnet_guided", "activeeventnet_plus_guided", "activeeventnet_plus_fusion",
+                "activeeventnet_plus_seeded")
 
 
 def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, precision: str = "auto",
@@ -249,6 +253,7 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
     the shipped weights of the network, e.g. ``activeeventnet.safetensors`` for
     ``activeeventnet_guided``; missing shipped weights raise
     :class:`~hybridstereo.learned.MissingWeightsError` saying how to train them).
+    ``activeeventnet_plus_seeded`` runs ``census_pattern`` first and refines its answers (the seed).
     ``*_guided`` runs ``census_pattern`` first and passes its answers and confidence to the
     network as hints (Gaussian modulation, ``guidance``: a :class:`~hybridstereo.learned.GuidanceSettings`,
     None: its defaults); ``max_disp`` is then the hint matcher's range.
@@ -268,6 +273,9 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
         raise ShapeError(f"unknown method {name!r}; choose from {', '.join(METHOD_NAMES)}")
     if name in ("activeeventnet", "activeeventnet_plus"):
         method = _learned(name, weights=weights, precision=precision, device=device)
+    elif name == "activeeventnet_plus_seeded":
+        method = _learned(name, weights=weights, precision=precision, device=device, max_disp=max_disp)
+        method.key = {"max_disp": max_disp, "seed": "census_pattern"}
     elif name in ("activeeventnet_guided", "activeeventnet_plus_guided"):
         method = _learned(name.removesuffix("_guided"), weights=weights, precision=precision, device=device,
                           guided=True, max_disp=max_disp, guidance=guidance)

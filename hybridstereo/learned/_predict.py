@@ -17,6 +17,7 @@ from ._fusion import ActiveEventNetPlusFusion, frames_to_tensor
 from ._guidance import check_guidance
 from ._inference import prepare_for_inference
 from ._models import ActiveEventNet, ActiveEventNetPlus
+from ._seeded import ActiveEventNetPlusSeeded
 from ._weights import MODELS, load_weights, shipped_weights_path
 
 
@@ -29,7 +30,7 @@ def load_network(model="activeeventnet", weights=None, max_disp: int | None = No
     ``max_disp``: when given, checked against the network's. Raises MissingWeightsError (with the
     command that trains them), WeightsError or ModelSettingsError.
     """
-    if isinstance(model, (ActiveEventNet, ActiveEventNetPlus)):
+    if isinstance(model, (ActiveEventNet, ActiveEventNetPlus, ActiveEventNetPlusSeeded)):
         net = load_weights(weights, model) if weights is not None else model
     elif isinstance(model, str) and model in MODELS:
         path = shipped_weights_path(model) if weights is None else weights
@@ -102,7 +103,8 @@ def _stream_inputs(left, right, net, times_us, window_us):
         ends = times[:, None]
     else:
         s = net.settings
-        offsets = np.arange(s.num_bins) - (s.num_bins - 1 if s.window == "causal" else s.reference_bin)
+        causal = getattr(s, "window", "causal") == "causal"  # the seeded network is always causal
+        offsets = np.arange(s.num_bins) - (s.num_bins - 1 if causal else s.reference_bin)
         ends = times[:, None] + offsets[None, :] * window
     with keep_torch_threads():
         images = [paper_image(stream, times_us=ends.ravel(), window_us=window) for stream in (left, right)]
@@ -235,7 +237,10 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         event image of :func:`hybridstereo.representations.paper_image`); ActiveEventNet+
         ``[B, T, C, H, W]`` / ``[T, C, H, W]``, bins oldest first. Any H, W: padding to multiples of
         16 (zeros on the top and right, as the public code) and cropping back happen inside.
-    model : {"activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion"} or a network instance
+    model : {"activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion", "activeeventnet_plus_seeded"} or a network instance
+        ``"activeeventnet_plus_seeded"`` refines a classical seed: ``hints`` / ``hint_confidence`` are
+        its seed; with event streams and no hints it computes census_pattern itself
+        (:func:`classical_hints`, the projector frequency estimated from the events).
     weights : str or Path, optional
         A safetensors file; None means the shipped weights of ``model`` (a network instance is then
         used as it is).
@@ -254,7 +259,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     max_disp : int, optional
         Checked against the network's setting (a mismatch raises :class:`WeightsError`).
     return_confidence : bool
-        Also return the peak softmax probability of the last stage (ActiveEventNet only).
+        Also return the confidence: the peak softmax probability of the last stage (ActiveEventNet) or
+        the seeded network's confidence head.
     batch_size : int
         Samples per forward pass.
     hints : array or Tensor, shape (H, W) or (N, H, W), float, optional
@@ -299,8 +305,11 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     net = load_network(model, weights, max_disp)
     if net is not model:  # a network we loaded: free to rewrite it for inference
         prepare_for_inference(net, precision)
-    if return_confidence and not isinstance(net, ActiveEventNet):
-        raise ModelSettingsError("return_confidence is offered for ActiveEventNet only")
+    seeded = isinstance(net, ActiveEventNetPlusSeeded)
+    if return_confidence and not isinstance(net, (ActiveEventNet, ActiveEventNetPlusSeeded)):
+        raise ModelSettingsError("return_confidence is offered for ActiveEventNet and the seeded network only")
+    if seeded and guidance is not None:
+        raise ModelSettingsError("guidance: the seeded network takes its hints as a seed, not as guidance")
     if isinstance(left, EventStream):
         (lx, rx), batched = _stream_inputs(left, right, net, times_us, window_us)
     else:
@@ -308,6 +317,16 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
             raise ShapeError("times_us/window_us: only meaningful with event streams, not ready input tensors")
         (lx, rx), batched = _tensor_inputs(left, right, net)
     check_guidance(guidance)
+    if seeded and hints is None:
+        if not isinstance(left, EventStream):
+            raise ShapeError("hints: the seeded network needs its seed (hints, e.g. from classical_hints) with "
+                             "ready input tensors; with event streams it computes census_pattern itself")
+        from ._guidance import classical_hints
+
+        times = np.atleast_1d(np.asarray(times_us, dtype=np.int64))
+        window = _default_window(times) if window_us is None else int(window_us)
+        hints, hint_confidence = classical_hints(left, right, times_us, window, method="census_pattern",
+                                                 max_disp=net.settings.max_disp)
     hx, cx = _hint_inputs(hints, hint_confidence, lx.shape[0], lx.shape[-2:], batched)
     fx = _frame_inputs(net, frames_left, frames_right, frame_times_us,
                        times_us if isinstance(left, EventStream) else None, lx.shape[0], lx.shape[-2:])
@@ -328,7 +347,11 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
                         padded = padded.contiguous(memory_format=torch.channels_last)
                     pair.append(padded)
                 guide = {}
-                if hx is not None:
+                if seeded:
+                    guide = {"seed": _pad_hints(hx[i:i + batch_size].to(device), net.settings.num_disp),
+                             "seed_confidence": None if cx is None else
+                             _pad_hints(cx[i:i + batch_size].to(device), net.settings.num_disp)}
+                elif hx is not None:
                     guide = {"hints": _pad_hints(hx[i:i + batch_size].to(device), net.settings.num_disp),
                              "hint_confidence": None if cx is None else
                              _pad_hints(cx[i:i + batch_size].to(device), net.settings.num_disp),
@@ -343,6 +366,9 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
                                  frame_age_us=fx[2][i:i + batch_size].to(device))
                 if isinstance(net, ActiveEventNet):
                     disp, conf = net.disparity_and_confidence(*pair, **guide)
+                    confidences.append(conf[:, top:, :width].float().cpu())
+                elif seeded:
+                    disp, conf = net(*pair, **guide)
                     confidences.append(conf[:, top:, :width].float().cpu())
                 else:
                     disp = net(*pair, **guide)

@@ -215,7 +215,8 @@ class ActiveEventNetPlusSeeded(nn.Module):
         s = self.settings
         b, t, c, height, width = left.shape
         valid = torch.isfinite(seed)
-        conf = valid.float() if seed_confidence is None else torch.where(valid, seed_confidence.float().clamp(0, 1), 0.0)
+        conf = (valid.float() if seed_confidence is None else
+                torch.where(valid, torch.nan_to_num(seed_confidence.float(), nan=0.0).clamp(0, 1), 0.0))
         filled, distance = fill_seed(seed)
 
         feats = self.features(torch.cat((left.flatten(0, 1), right.flatten(0, 1))))

@@ -131,3 +131,30 @@ def test_simulated_seeds_look_like_a_classical_answer():
     assert 0.1 < wrong.mean() < 0.35
     # confidence is informative: higher on good answers than on gross errors
     assert confidence[answered][~wrong].mean() > confidence[answered][wrong].mean() + 0.2
+
+
+def test_predict_runs_the_seeded_network_on_census_pattern_it_computes_itself():
+    from hybridstereo.learned import classical_hints, predict
+    from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
+
+    disp = slanted_plane_disparity(64, 160, d0=8.0, dx=0.02, dy=0.0)
+    left, right, _ = blinking_dot_pair(disp, duration_us=600_000, f_mod_hz=60.0, dot_density=0.05, rng=2)
+    times = [550_000, 600_000]
+    torch.manual_seed(0)
+    net = ActiveEventNetPlusSeeded(max_disp=32, num_bins=2).eval()
+    out, confidence = predict(left, right, model=net, times_us=times, window_us=50_000, return_confidence=True)
+    hints, _ = classical_hints(left, right, times, 50_000, method="census_pattern", max_disp=32)
+    assert out.shape == confidence.shape == (2, 64, 160)
+    assert np.isfinite(hints).mean() > 0.05
+    # untrained: the filled census_pattern seed, exactly
+    np.testing.assert_array_equal(out, fill_seed(torch.from_numpy(hints))[0].numpy())
+    # given hints are the seed
+    given = np.where(np.isfinite(hints), 12.0, np.nan).astype(np.float32)
+    np.testing.assert_array_equal(predict(left, right, model=net, times_us=times, window_us=50_000, hints=given),
+                                  np.full_like(out, 12.0))
+    with pytest.raises(ShapeError, match="needs its seed"):
+        predict(torch.zeros(1, 2, 3, 64, 160), torch.zeros(1, 2, 3, 64, 160), model=net)
+    with pytest.raises(ModelSettingsError, match="not as guidance"):
+        from hybridstereo.learned import GuidanceSettings
+
+        predict(left, right, model=net, times_us=times, window_us=50_000, guidance=GuidanceSettings())
