@@ -1,4 +1,4 @@
-"""The shipped ActiveEventNet has learned stereo matching (known shifts and slanted planes, issue 15).
+"""The shipped networks have learned stereo matching (known shifts and slanted planes, issue 15).
 
 Random-dot event-image pairs whose right view is the left one shifted by 2–40 px, and two slanted
 planes: at the left event pixels the median |d − gt| must stay within ``BAR_PX`` for every case, and
@@ -11,14 +11,17 @@ import pytest
 
 from hybridstereo.learned import SHIFTS_PX, matching_check, shipped_weights_path
 
-#: Interim bar of the shipped weights (the issue's target is 1 px; see hybridstereo/weights/README.md)
-BAR_PX = 1.5
+#: Interim bar of the shipped ActiveEventNet (the issue's target is 1 px; its worst case is 1.03 px, see
+#: hybridstereo/weights/README.md); ActiveEventNet+ meets the target.
+BAR_PX = {"activeeventnet": 1.5, "activeeventnet_plus": 1.0}
 
 
-@pytest.mark.skipif(not shipped_weights_path("activeeventnet").is_file(), reason="no shipped ActiveEventNet weights")
-def test_shipped_activeeventnet_matches_known_shifts():
-    rows = matching_check("activeeventnet", height=128, width=256, shifts=SHIFTS_PX)
+@pytest.mark.parametrize("model", sorted(BAR_PX))
+def test_shipped_network_matches_known_shifts(model):
+    if not shipped_weights_path(model).is_file():
+        pytest.skip(f"no shipped {model} weights")
+    rows = matching_check(model, height=128, width=256, shifts=SHIFTS_PX)
     assert len(rows) == len(SHIFTS_PX) + 2
     for row in rows:
-        assert row["median_error"] <= BAR_PX, row
+        assert row["median_error"] <= BAR_PX[model], row
         assert row["moved"] > 1.0, row  # the answer depends on the right view
