@@ -61,7 +61,8 @@ def run(args) -> int:
     out = Path(args.out)
     figures = FigureCollector(out / "figures", figure_labels) if figure_labels else None
     sequences = find_sequences(args.data, split=args.split, paper_variant=args.paper_variant)
-    labels = tqdm(desc="labels", unit="label", position=1, leave=False)  # per-label progress inside each run
+    # per-label progress inside each run, on a terminal only (the run bar above stays one line in logs)
+    labels = tqdm(desc="labels", unit="label", position=1, leave=False, disable=None)
 
     def on_prediction(sequence, method, index, recording, pred):
         labels.set_postfix_str(f"{sequence} · {method.name}", refresh=False)
