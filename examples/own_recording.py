@@ -20,28 +20,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 
 import hybridstereo as hs
 
 SERIALS = ("DAVIS346_00000499", "DAVIS346_00000500")
-
-
-def write_dv_calibration(calibration, path, names=SERIALS) -> None:
-    """A calibration as dv-processing writes it (``CalibrationSet`` JSON with the cameras' serial names)."""
-    import dv_processing as dv
-
-    c = calibration
-    to_right = np.eye(4, dtype=np.float32)
-    to_right[:3, :3], to_right[:3, 3] = c.R, c.T
-    cs = dv.camera.CalibrationSet()
-    for i, (K, d, position, tr) in enumerate(((c.K_left, c.dist_left, "left", np.eye(4, dtype=np.float32)),
-                                              (c.K_right, c.dist_right, "right", to_right))):
-        cs.addCameraCalibration(dv.camera.calibrations.CameraCalibration(
-            names[i], position, i == 0, c.size, (float(K[0, 2]), float(K[1, 2])), (float(K[0, 0]), float(K[1, 1])),
-            [float(v) for v in d], dv.camera.DistortionModel.RADIAL_TANGENTIAL,
-            dv.kinematics.Transformationf(0, tr), None))
-    cs.writeToFile(str(path))
 
 
 def make_sample(out: Path) -> None:
@@ -56,7 +38,7 @@ def make_sample(out: Path) -> None:
                       overwrite=True) as writer:
         writer.append_events(SERIALS[0], result.left)
         writer.append_events(SERIALS[1], result.right)
-    write_dv_calibration(result.calibration, out / "calibration.json")
+    result.calibration.to_dv_calibration(out / "calibration.json", names=SERIALS)
     print(f"wrote {out / 'stereo.aedat4'} ({len(result.left)} + {len(result.right)} events) and calibration.json "
           f"(projector at {result.meta.get('projector_frequency_hz')} Hz)")
 

@@ -389,6 +389,13 @@ class StereoCalibration:
 
         write_cam_to_cam(self, path)
 
+    def to_dv_calibration(self, path, *, names=("left", "right")) -> None:
+        """Write a dv-processing ``CalibrationSet`` JSON, as DV writes it (cameras named ``names``, e.g. serials);
+        needs ``dv_processing``; :meth:`from_dv_calibration` reads it back."""
+        from ._files import write_dv_calibration
+
+        write_dv_calibration(self, path, names=names)
+
     @classmethod
     def from_yaml(cls, path, *, left: str = "cam0", right: str = "cam1") -> "StereoCalibration":
         """Read a DSEC-style ``cam_to_cam.yaml``.

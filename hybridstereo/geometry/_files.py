@@ -75,6 +75,24 @@ def _cam_index(name: str, where: str) -> int:
 
 
 # ---------------------------------------------------------------------- DSEC cam_to_cam.yaml
+def write_dv_calibration(calib: StereoCalibration, path, *, names=("left", "right")) -> None:
+    """Write ``calib`` as dv-processing's ``CalibrationSet`` JSON: camera ``names[0]`` (left, the master) at the
+    origin, ``names[1]`` with the transformation from the left camera (radial-tangential distortion)."""
+    import dv_processing as dv
+
+    to_right = np.eye(4, dtype=np.float32)
+    to_right[:3, :3], to_right[:3, 3] = calib.R, calib.T
+    cameras = dv.camera.CalibrationSet()
+    for i, (K, dist, position, transform) in enumerate(
+            ((calib.K_left, calib.dist_left, "left", np.eye(4, dtype=np.float32)),
+             (calib.K_right, calib.dist_right, "right", to_right))):
+        cameras.addCameraCalibration(dv.camera.calibrations.CameraCalibration(
+            names[i], position, i == 0, calib.size, (float(K[0, 2]), float(K[1, 2])), (float(K[0, 0]), float(K[1, 1])),
+            [float(v) for v in dist], dv.camera.DistortionModel.RADIAL_TANGENTIAL,
+            dv.kinematics.Transformationf(0, transform), None))
+    cameras.writeToFile(str(path))
+
+
 def write_cam_to_cam(calib: StereoCalibration, path) -> None:
     """Write ``calib`` as a DSEC-style ``cam_to_cam.yaml`` (left = cam0, right = cam1)."""
     import yaml

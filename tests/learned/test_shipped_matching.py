@@ -18,8 +18,7 @@ BAR_PX = {"activeeventnet": 1.5, "activeeventnet_plus": 1.0}
 
 @pytest.mark.parametrize("model", sorted(BAR_PX))
 def test_shipped_network_matches_known_shifts(model):
-    if not shipped_weights_path(model).is_file():
-        pytest.skip(f"no shipped {model} weights")
+    assert shipped_weights_path(model).is_file(), f"the repository ships {model} weights"
     rows = matching_check(model, height=128, width=256, shifts=SHIFTS_PX)
     assert len(rows) == len(SHIFTS_PX) + 2
     for row in rows:

@@ -11,22 +11,6 @@ LABELS_US = (100_000, 150_000, 200_000, 250_000, 300_000)
 F_MOD_HZ = 60.0
 
 
-def write_dv_calibration(c: StereoCalibration, path, names=(LEFT, RIGHT)):
-    """``c`` as a dv-processing CalibrationSet JSON (M = transformation from C0 to the camera)."""
-    import dv_processing as dv
-
-    M = np.eye(4, dtype=np.float32)
-    M[:3, :3], M[:3, 3] = c.R, c.T
-    cs = dv.camera.CalibrationSet()
-    for i, (K, d, pos, tr) in enumerate(((c.K_left, c.dist_left, "left", np.eye(4, dtype=np.float32)),
-                                         (c.K_right, c.dist_right, "right", M))):
-        cs.addCameraCalibration(dv.camera.calibrations.CameraCalibration(
-            names[i], pos, i == 0, c.size, (float(K[0, 2]), float(K[1, 2])), (float(K[0, 0]), float(K[1, 1])),
-            [float(v) for v in d], dv.camera.DistortionModel.RADIAL_TANGENTIAL,
-            dv.kinematics.Transformationf(0, tr), None))
-    cs.writeToFile(str(path))
-
-
 @pytest.fixture(scope="session")
 def dv_recording(tmp_path_factory):
     """(folder, left, right, gt): 0.32 s of blinking dots on a slanted plane, as AEDAT4 + DV calibration JSON,
@@ -43,7 +27,7 @@ def dv_recording(tmp_path_factory):
         w.append_events(LEFT, left)
         w.append_events(RIGHT, right)
     calibration = StereoCalibration.ideal(346, 260, focal_px=340.0, baseline_m=0.06)
-    write_dv_calibration(calibration, root / "calibration.json")
+    calibration.to_dv_calibration(root / "calibration.json", names=(LEFT, RIGHT))
     with SequenceWriter(root / "seq", width=346, height=260) as w:
         w.append_events("left", left)
         w.append_events("right", right)

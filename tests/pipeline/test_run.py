@@ -134,8 +134,7 @@ def test_unknown_cameras_and_bad_settings_are_named(dv_recording, tmp_path, caps
 def test_network_maps_equal_eval_within_1e4_px(dv_recording, tmp_path):
     from hybridstereo.learned import shipped_weights_path
 
-    if not shipped_weights_path("activeeventnet").is_file():
-        pytest.skip("no shipped ActiveEventNet weights")
+    assert shipped_weights_path("activeeventnet").is_file(), "the repository ships ActiveEventNet weights"
     root, _, _, _ = dv_recording
     times = LABELS_US[1:3]
     preds = _eval_predictions(root / "seq", "activeeventnet", tmp_path)
