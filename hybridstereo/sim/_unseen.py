@@ -25,11 +25,10 @@ from ._projector import make_dot_pattern
 from ._render import RaycastSource
 from ._scene import Motion, Scene, SceneObject, Texture
 from ._settings import LOW_LIGHT_FACTOR, SimulationSettings
+from ._simulate import _PATTERN_STREAM  # the projector pattern's Philox stream, as the simulator draws it
 
 #: Names of the unseen scenes, in the order :func:`write_unseen_dataset` writes them.
 UNSEEN_SCENES = ("photo_wall", "sliding_layers", "slanted_cells", "dark_pages_static", "coins_fast")
-
-_PATTERN_STREAM = 7  # the projector pattern's Philox stream (as in the simulator)
 
 
 def unseen_scene(name: str, *, seed: int = 0) -> tuple[Scene, dict]:
