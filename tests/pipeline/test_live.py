@@ -91,7 +91,9 @@ def test_live_maps_equal_the_offline_run(tmp_path, low_rate_pair):
         publisher.kill()
     live = result["live"]
     assert live["events_received"] == published == len(left) + len(right)
-    assert live["events_dropped"] == 0 and live["disconnects"] == 2
+    # the run ends at its last output time, which may come before it sees the publishers close (measured: a
+    # loaded machine counted 0, a quiet one 2); test_a_disconnect_is_survived_and_reported counts disconnects
+    assert live["events_dropped"] == 0 and live["disconnects"] in (0, 1, 2)
     assert live["cameras"]["left"]["name"] == "DAVIS346_00000499"
     frames = result["frames"]
     assert [f.t_us for f in frames] == list(TIMES) and result["skipped"]["behind"] == 0  # --no-skip: every output
