@@ -21,8 +21,8 @@ the label's), a seed disparity ``[B, H, W]`` (px, NaN = none; e.g. census_patter
    matching context detached from the features (which learn from the coarse and band losses only), and
    the confidence head reads the U-Net's last features detached.
 
-Why (measured on simulated seeds: 96×192 crops of ``sim_v3`` + 30 % curriculum, batch 4, AdamW 1e-3,
-1 AMD EPYC thread; mean EPE over steps 126–150, the filled seed 2.012 px): a refinement at 1/4
+Why (``benchmarks/seeded_probe.py``: simulated seeds, 96×192 crops of ``sim_v3`` + 30 % curriculum, batch 4,
+AdamW 1e-3, 1 AMD EPYC thread; mean EPE over steps 126–150, the filled seed 2.012 px): a refinement at 1/4
 resolution with a small full-resolution edge head and a learned gain on the band's answer, 2.005 (it
 did not learn); this U-Net with all gradients shared, 1.971; with the context detached, 1.961; with
 the confidence loss also kept off the trunk, 1.897; trained on the disparity loss alone, 1.881; a plain
