@@ -11,9 +11,11 @@ hot pixels (each camera on its own), and a left-right swap with a horizontal fli
 is the mirrored right view; its disparity is the old left disparity splatted into the right view with
 a z-buffer, NaN where nothing lands).
 
-With ``seeds=True`` (the seeded network) every sample also gets a simulated classical seed and its
-confidence (:func:`~._seeds.simulate_seed`, from its ground truth and left events), passed to the
-model as the ``seed`` / ``seed_confidence`` keyword arguments.
+With ``seeds=True`` (the seeded network) every sample also gets a classical seed and its confidence,
+passed to the model as the ``seed`` / ``seed_confidence`` keyword arguments: a real matcher's answer
+cropped from ``real_seeds`` (:class:`~._seed_cache.CachedSeeds`) when given — then the left-right
+swap is off, since the matcher answered for the left view only — else a simulated one
+(:func:`~._seeds.simulate_seed`, from the ground truth and left events; always for curriculum scenes).
 """
 
 from __future__ import annotations
@@ -43,8 +45,12 @@ def right_view_disparity(disparity: np.ndarray) -> np.ndarray:
     return out
 
 
-def augment_codes(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, rng: np.random.Generator):
-    """Augmented copies of one sample's codes ``[T, H, W]`` uint8 and disparity ``[H, W]`` (see module)."""
+def augment_codes(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, rng: np.random.Generator, *,
+                  mirror: bool = True):
+    """Augmented copies of one sample's codes ``[T, H, W]`` uint8 and disparity ``[H, W]`` (see module).
+
+    ``mirror=False`` never swaps the views (the random draw is still made, so the other draws stay the same).
+    """
     left, right, disparity = left.copy(), right.copy(), disparity.copy()
     if rng.random() < 0.5:  # polarity swap: ON <-> OFF, a flip of the projector's phase
         swap = np.array([0, 2, 1], dtype=np.uint8)
@@ -59,7 +65,7 @@ def augment_codes(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, rn
         n_hot = int(rng.integers(0, 4))
         codes[:, rng.integers(0, codes.shape[1], n_hot), rng.integers(0, codes.shape[2], n_hot)] = \
             rng.integers(1, 3, n_hot, dtype=np.uint8)
-    if rng.random() < 0.5:  # mirror the rig: left <- flipped right, disparity seen from the right camera
+    if rng.random() < 0.5 and mirror:  # mirror the rig: left <- flipped right, disparity seen from the right camera
         left, right = right[..., ::-1].copy(), left[..., ::-1].copy()
         disparity = right_view_disparity(disparity)[:, ::-1].copy()
     return left, right, disparity
@@ -88,19 +94,23 @@ class StepBatches(Dataset):
     usable : ndarray, optional
         Indices of ``split`` to draw from (default: all).
     seeds : bool
-        Add simulated seeds (paper-image caches and curriculum scenes only).
+        Add seeds (paper-image caches and curriculum scenes only).
+    real_seeds : CachedSeeds, optional
+        A matcher's precomputed answers for ``split`` (seeds of split samples; curriculum scenes stay simulated).
     """
 
     def __init__(self, split: CachedSplit | None, *, batch_size: int, num_bins: int, seed: int, crop_at,
                  curriculum: float, augment: bool, curriculum_settings: CurriculumSettings, total_steps: int,
-                 usable: np.ndarray | None = None, seeds: bool = False):
+                 usable: np.ndarray | None = None, seeds: bool = False, real_seeds=None):
         if split is None and curriculum < 1.0:
             raise ModelSettingsError("a run without a dataset trains on curriculum scenes only (curriculum = 1)")
         if split is not None and split.has_frames and curriculum > 0:
             raise ModelSettingsError("curriculum: scenes have no APS frames; use curriculum=0 with a frames cache")
         if seeds and split is not None and (not split.paper or split.has_frames):
             raise ModelSettingsError("seeds: simulated seeds need a paper-image cache without frames")
-        self.seeds = seeds
+        if real_seeds is not None and (not seeds or split is None or len(real_seeds) != len(split)):
+            raise ModelSettingsError("real_seeds: need seeds=True and one seed per sample of split")
+        self.seeds, self.real_seeds = seeds, real_seeds
         self.split, self.batch_size, self.num_bins, self.seed = split, batch_size, num_bins, seed
         self.crop_at, self.curriculum, self.augment = crop_at, curriculum, augment
         self.curriculum_settings, self.total_steps = curriculum_settings, total_steps
@@ -133,16 +143,18 @@ class StepBatches(Dataset):
         if not self.split.paper or self.split.has_frames:  # frames stay paired: no code augmentation
             return self.split.sample(index, crop=crop, offset=(y0, x0))
         left, right, gt = self.split.codes(index, crop=crop, offset=(y0, x0))
+        real = None if self.real_seeds is None else self.real_seeds.crop(index, crop=crop, offset=(y0, x0))
         if self.augment:
-            left, right, gt = augment_codes(left, right, gt, rng)
-        return self._with_seed(left, right, np.ascontiguousarray(gt, np.float32), rng)
+            left, right, gt = augment_codes(left, right, gt, rng, mirror=real is None)
+        return self._with_seed(left, right, np.ascontiguousarray(gt, np.float32), rng, real)
 
-    def _with_seed(self, left_codes, right_codes, gt, rng):
-        """Decoded sample ``(left, right, gt[, seed, seed_confidence])`` from codes."""
+    def _with_seed(self, left_codes, right_codes, gt, rng, real=None):
+        """Decoded sample ``(left, right, gt[, seed, seed_confidence])`` from codes (``real``: a cropped real seed)."""
         out = (self._decode(left_codes), self._decode(right_codes), torch.from_numpy(gt))
         if not self.seeds:
             return out
-        seed, confidence = simulate_seed(gt, left_codes, rng, max_disp=self.curriculum_settings.max_disp)
+        seed, confidence = real if real is not None else simulate_seed(gt, left_codes, rng,
+                                                                       max_disp=self.curriculum_settings.max_disp)
         return (*out, torch.from_numpy(seed), torch.from_numpy(confidence))
 
     def __getitem__(self, step: int):

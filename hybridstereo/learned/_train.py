@@ -46,6 +46,7 @@ from ._init import INITS, identity_init
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion
 from ._loss import paper_loss, seeded_loss
 from ._models import ActiveEventNet, ActiveEventNetPlus
+from ._seed_cache import SEED_METHODS, CachedSeeds, precompute_seeds, seed_folder
 from ._seeded import ActiveEventNetPlusSeeded
 from ._predict import pad_for_network
 from ._samples import StepBatches, curriculum_validation_set, seed_inputs
@@ -109,6 +110,10 @@ class TrainSettings:
         ActiveEventNet+ and the fusion: a skip around the temporal cell (see
         :class:`~._temporal.TemporalFusion`); with ``init="identity"`` an ActiveEventNet+ fine-tuned
         from ActiveEventNet weights starts as that network. False is the paper's form.
+    seed_method : {"simulated", "census_pattern", "census", "sgbm"}
+        The seeded network: seeds drawn from the ground truth (``"simulated"``, :mod:`._seeds`) or this
+        matcher's real answers, precomputed per sample (:mod:`._seed_cache`; curriculum scenes keep
+        simulated seeds); validation frames get the same kind.
     crop_schedule : tuple of (from_step, height, width)
         Random-crop size from each step on (multiples of 16; clipped to the frame).
     stage_weights : tuple of 4 floats
@@ -153,6 +158,7 @@ class TrainSettings:
     bn_batches: int = 8
     init: str = "identity"
     temporal_residual: bool = True
+    seed_method: str = "simulated"
     crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
     stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
     precision: str = "auto"
@@ -211,6 +217,10 @@ class TrainSettings:
             raise ModelSettingsError(f"curriculum must be a fraction in [0, 1], got {self.curriculum!r}")
         if self.uses_frames and self.curriculum > 0:
             raise ModelSettingsError("curriculum: scenes have no APS frames; a modality with frames needs curriculum=0")
+        if self.seed_method not in SEED_METHODS:
+            raise ModelSettingsError(f"seed_method must be one of {SEED_METHODS}, got {self.seed_method!r}")
+        if self.seed_method != "simulated" and not self.seeded:
+            raise ModelSettingsError(f"seed_method {self.seed_method!r} is for model='activeeventnet_plus_seeded'")
         if self.seeded and self.representation != "paper_image":
             raise ModelSettingsError("activeeventnet_plus_seeded trains on paper images (its seeds are simulated "
                                      f"from their events), got representation {self.representation!r}")
@@ -234,7 +244,7 @@ class TrainSettings:
 
     @property
     def seeded(self) -> bool:
-        """The classical-seeded network: batches carry simulated seeds, the loss is :func:`~._loss.seeded_loss`."""
+        """The classical-seeded network: batches carry seeds (``seed_method``), the loss is :func:`~._loss.seeded_loss`."""
         return self.model == "activeeventnet_plus_seeded"
 
     def build_model(self, in_channels: int = 3):
@@ -263,6 +273,7 @@ class TrainSettings:
         data = json.loads(text)
         data.setdefault("init", "default")  # runs saved before identity_init existed started from PyTorch's
         data.setdefault("temporal_residual", False)  # and before the temporal skip existed, without it
+        data.setdefault("seed_method", "simulated")  # and before real seeds existed, on simulated ones
         for f in fields(cls):
             if isinstance(data.get(f.name), list):
                 data[f.name] = tuple(tuple(v) if isinstance(v, list) else v for v in data[f.name])
@@ -315,9 +326,13 @@ def _crop_schedule_at(settings: TrainSettings, size, min_width: int):
     return lambda step: _crop_at(settings, step, size, min_width)
 
 
-def validation_samples(split: CachedSplit | None, settings: TrainSettings, *, crop=None):
+def validation_samples(split: CachedSplit | None, settings: TrainSettings, *, crop=None,
+                       real_seeds: CachedSeeds | None = None):
     """The fixed validation set: ``val_max_samples`` evenly spaced whole frames of ``split``, or (no
-    split) as many curriculum scenes of ``crop``; a list of ``(left, right, gt, frames)``."""
+    split) as many curriculum scenes of ``crop``; a list of ``(left, right, gt, frames)``.
+
+    The seeded network's frames carry a fixed seed: ``real_seeds``' (a matcher's answers for ``split``)
+    when given, else a simulated one."""
     if split is None:
         return curriculum_validation_set(settings.val_max_samples, crop, num_bins=settings.bins, seed=settings.seed,
                                          settings=CurriculumSettings(max_disp=settings.max_disp), seeds=settings.seeded)
@@ -326,10 +341,14 @@ def validation_samples(split: CachedSplit | None, settings: TrainSettings, *, cr
                            .astype(int))]
     out = []
     for i in ids:
-        if settings.seeded:  # a fixed simulated seed per validation frame
+        if settings.seeded:  # a fixed seed per validation frame
             left, right, gt = split.codes(int(i))
-            seeds = seed_inputs(gt, left, np.random.default_rng([settings.seed, 2**31 - 2, int(i)]),
-                                max_disp=settings.max_disp)
+            if real_seeds is not None:
+                seeds = dict(zip(("seed", "seed_confidence"),
+                                 (torch.from_numpy(x)[None] for x in real_seeds.crop(int(i)))))
+            else:
+                seeds = seed_inputs(gt, left, np.random.default_rng([settings.seed, 2**31 - 2, int(i)]),
+                                    max_disp=settings.max_disp)
             out.append((decode_paper_codes(left), decode_paper_codes(right), torch.from_numpy(np.array(gt)), seeds))
             continue
         parts = split.sample(int(i))
@@ -388,6 +407,8 @@ def _same_run(saved: TrainSettings, asked: TrainSettings) -> bool:
     """Settings of a checkpoint and of the resuming call agree (``precision="auto"`` matches any)."""
     if "auto" in (saved.precision, asked.precision):
         saved, asked = replace(saved, precision="auto"), replace(asked, precision="auto")
+    if saved.model == asked.model == "activeeventnet":  # no temporal cell: its skip setting does not apply
+        saved = replace(saved, temporal_residual=asked.temporal_residual)
     return saved == asked
 
 
@@ -417,6 +438,20 @@ def _caches(settings: TrainSettings, dataset_root, cache_dir, rank: int, distrib
     if distributed:
         torch.distributed.barrier()
     return CachedSplit(cache / "train"), CachedSplit(cache / "val"), cache
+
+
+def _real_seeds(settings: TrainSettings, dataset_root, cache, rank: int, distributed: bool):
+    """``(train seeds, val seeds)`` of a seeded run on a matcher's answers (:mod:`._seed_cache`), else ``(None, None)``."""
+    if not settings.seeded or settings.seed_method == "simulated" or cache is None:
+        return None, None
+    if rank == 0:
+        for split in ("train", "val"):
+            precompute_seeds(dataset_root, split, cache / split, method=settings.seed_method,
+                             max_disp=settings.max_disp)
+    if distributed:
+        torch.distributed.barrier()
+    return tuple(CachedSeeds(seed_folder(cache / split, settings.seed_method, settings.max_disp))
+                 for split in ("train", "val"))
 
 
 def _trim_log(path: Path, step: int) -> None:
@@ -478,6 +513,7 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     train_split, val_split, cache = _caches(settings, dataset_root, cache_dir, rank, distributed)
+    train_seeds, val_seeds = _real_seeds(settings, dataset_root, cache, rank, distributed)
     model = settings.build_model(train_split.channels if train_split is not None else 3).to(device)
     optimizer = _optimizer(model, settings)
     average = WeightAverage(model, settings.ema_decay) if settings.ema_decay > 0 else None
@@ -525,7 +561,7 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
                           crop_at=crop_at, curriculum=settings.curriculum, augment=settings.augment,
                           curriculum_settings=CurriculumSettings(max_disp=settings.max_disp), total_steps=0,
                           usable=_usable(train_split, settings) if train_split is not None else None,
-                          seeds=settings.seeded)
+                          seeds=settings.seeded, real_seeds=train_seeds)
     n_real = batches.per_batch[0]
     per_epoch = max(1, len(batches.usable) // n_real) if n_real else 1
     total = settings.total_steps or settings.epochs * per_epoch
@@ -533,7 +569,8 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     stop_at = total if budget_steps is None else min(total, step + budget_steps)
     t_start = last_ckpt = time.monotonic()
     cpu_start = time.process_time() - cpu_s
-    validation = validation_samples(val_split, settings, crop=crop_at(0)) if rank == 0 else None
+    validation = (validation_samples(val_split, settings, crop=crop_at(0), real_seeds=val_seeds)
+                  if rank == 0 else None)
 
     def forward_loss(m, batch):
         left, right, gt, _, _, frames = batch

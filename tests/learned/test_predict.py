@@ -74,8 +74,10 @@ def test_predict_bf16_is_close_to_fp32(tiny_net):
     left, right = small_pair()
     fp32 = predict(left, right, model=tiny_net, precision="fp32")
     bf16 = predict(left, right, model=tiny_net, precision="bf16")
-    assert bf16.dtype == np.float32
-    assert np.abs(bf16 - fp32).mean() < 1.0
+    assert isinstance(bf16, torch.Tensor) and bf16.dtype == torch.float32  # tensors in, float32 tensors out
+    assert (bf16 - fp32).abs().mean() < 1.0
+    as_numpy = predict(left.numpy(), right.numpy(), model=tiny_net, precision="bf16")
+    assert isinstance(as_numpy, np.ndarray) and as_numpy.dtype == np.float32
 
 
 def test_predict_from_event_streams_matches_paper_image_input(tiny_net):

@@ -257,5 +257,12 @@ def test_activeeventnet_plus_with_temporal_skip_starts_as_the_activeeventnet_it_
     saved = TrainSettings(model="activeeventnet_plus", max_disp=48).to_json()
     assert TrainSettings.from_json(saved.replace(', "temporal_residual": true', "")).temporal_residual is False
     assert ActiveEventNetPlus(max_disp=48).settings.temporal_residual is False  # old weight files: the paper's form
+    # a single-bin run saved before the skip existed resumes: the setting does not apply to it
+    from hybridstereo.learned._train import _same_run
+
+    single_saved = TrainSettings(model="activeeventnet", max_disp=48).to_json().replace(', "temporal_residual": true', "")
+    assert _same_run(TrainSettings.from_json(single_saved), TrainSettings(model="activeeventnet", max_disp=48))
+    assert not _same_run(TrainSettings.from_json(saved.replace(', "temporal_residual": true', "")),
+                         TrainSettings(model="activeeventnet_plus", max_disp=48))
     with pytest.raises(ModelSettingsError, match="temporal_residual must be a bool"):
         ActiveEventNetPlus(max_disp=48, temporal_residual=1)

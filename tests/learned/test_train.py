@@ -378,3 +378,61 @@ def test_seeded_network_trains_on_simulated_seeds_and_resumes_exactly(dataset, t
     assert isinstance(best, ActiveEventNetPlusSeeded) and best.settings.num_bins == 2
     with pytest.raises(ModelSettingsError, match="paper images"):
         tiny(model="activeeventnet_plus_seeded", representation="voxel_grid")
+
+
+def _write_projector_sequence(folder, seed, disparity_px):
+    """0.1 s of a 200 Hz dot pattern at one disparity, with the projector frequency in meta.json."""
+    disparity = np.full((HEIGHT, WIDTH), disparity_px, dtype=np.float32)
+    left, right, gt = blinking_dot_pair(disparity, duration_us=100_000, f_mod_hz=200.0, dot_density=0.3, rng=seed)
+    with SequenceWriter(folder, width=WIDTH, height=HEIGHT) as w:
+        w.append_events("left", left)
+        w.append_events("right", right)
+        w.set_meta({"projector_frequency_hz": 200.0})
+        for t in range(2 * PERIOD_US, 100_001, 2 * PERIOD_US):
+            w.add_disparity(t, gt)
+
+
+def test_seeded_network_trains_on_census_pattern_answers_precomputed_per_sample(tmp_path):
+    from hybridstereo.learned._curriculum import CurriculumSettings
+    from hybridstereo.learned._samples import StepBatches
+    from hybridstereo.learned._seed_cache import CachedSeeds, precompute_seeds, seed_folder
+
+    dataset = tmp_path / "data"
+    _write_projector_sequence(dataset / "train" / "seq_a", 1, 4.0)
+    _write_projector_sequence(dataset / "train" / "seq_b", 2, 6.0)
+    _write_projector_sequence(dataset / "val" / "seq_c", 3, 5.0)
+
+    settings = tiny(model="activeeventnet_plus_seeded", num_bins=2, curriculum=0.0, window_us=2 * PERIOD_US,
+                    seed_method="census_pattern")
+    summary = train(settings, dataset, tmp_path / "run", budget_steps=2, cache_dir=tmp_path / "cache", progress=False)
+    assert summary["step"] == 2 and np.isfinite(summary["best_val_epe"])
+    assert TrainSettings.from_json(settings.to_json()) == settings
+    split = CachedSplit(tmp_path / "cache" / "train")
+    folder = seed_folder(tmp_path / "cache" / "train", "census_pattern", 16)
+    seeds = CachedSeeds(folder)
+    assert len(seeds) == len(split)
+    # the stored answers are census_pattern's on these scenes of one known disparity: dense and sub-pixel
+    for i, s in enumerate(split.samples):
+        seed, confidence = seeds.crop(i)
+        truth = {"seq_a": 4.0, "seq_b": 6.0}[s["sequence"]]
+        answered = np.isfinite(seed)
+        assert answered.mean() > 0.3, s
+        assert np.median(np.abs(seed[answered] - truth)) < 0.5, s
+        assert np.array_equal(np.isfinite(confidence), answered) and (confidence[answered] >= 0).all()
+    # precomputed once: a second call finds the folder complete and leaves it as it is
+    stamp = (folder / "seed.npy").stat().st_mtime_ns
+    precompute_seeds(dataset, "train", tmp_path / "cache" / "train", method="census_pattern", max_disp=16)
+    assert (folder / "seed.npy").stat().st_mtime_ns == stamp
+    # each batch sample carries the stored answer of its sample (full-frame crops: no offset to guess)
+    batches = StepBatches(split, batch_size=2, num_bins=2, seed=0, crop_at=lambda step: (HEIGHT, WIDTH),
+                          curriculum=0.0, augment=True, curriculum_settings=CurriculumSettings(max_disp=16),
+                          total_steps=3, seeds=True, real_seeds=seeds)
+    stored = [seeds.crop(i)[0] for i in range(len(seeds))]
+    for step in range(3):
+        batch_seeds = batches[step][-1]["seed"].numpy()
+        for s in batch_seeds:
+            assert any(np.array_equal(s, x, equal_nan=True) for x in stored)
+    with pytest.raises(ModelSettingsError, match="seed_method"):
+        tiny(seed_method="census_pattern")  # a network without a seed input
+    with pytest.raises(ModelSettingsError, match="seed_method must be one of"):
+        tiny(model="activeeventnet_plus_seeded", seed_method="oracle")
