@@ -28,6 +28,9 @@ def register(subparsers):
     parser.add_argument("--unseen", action="store_true",
                         help="write the unseen evaluation scenes (other textures, sliding layers, strong slant) as "
                              "DIR/test/ instead of the training plan (uses --duration, default 1 s, and --seed)")
+    parser.add_argument("--splits", default="train,val,test", metavar="LIST",
+                        help="comma-separated splits to write now (default all; e.g. test: the same test sequences "
+                             "as a full write, without simulating the others)")
     parser.add_argument("--workers", type=positive_int, default=None, help="parallel processes (default: CPU count)")
     parser.set_defaults(func=run)
     return parser
@@ -43,6 +46,7 @@ def run(args) -> int:
         return 0
     plan = DatasetPlan(n_train=args.train, n_val=args.val, n_test=args.test, duration_s=args.duration or 2.0,
                        seed=args.seed or 0, real_pair_in_test=not args.no_real_pair, aps_rate_hz=args.aps_rate)
-    written = simulate_dataset(args.out, plan, workers=args.workers)
+    splits = tuple(s.strip() for s in args.splits.split(",") if s.strip())
+    written = simulate_dataset(args.out, plan, workers=args.workers, splits=splits)
     print(f"{args.out}: wrote {len(written)} sequence(s)" + ("" if written else " (all present already)"))
     return 0

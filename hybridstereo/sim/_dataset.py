@@ -180,7 +180,7 @@ def _run_job(seq_dir: str, job: dict, split: str, threads: int) -> dict:
 
 
 def simulate_dataset(out_dir, plan: DatasetPlan | None = None, *, workers: int | None = None,
-                     progress: bool = True) -> list[str]:
+                     progress: bool = True, splits=("train", "val", "test")) -> list[str]:
     """Write the default simulated dataset as ``out_dir/{train,val,test}/<sequence>/``.
 
     Resumable: sequences whose folder exists (written atomically, so complete) are skipped.
@@ -196,6 +196,9 @@ def simulate_dataset(out_dir, plan: DatasetPlan | None = None, *, workers: int |
         Processes (default: CPU count, at most the number of sequences).
     progress : bool
         Show a tqdm bar.
+    splits : sequence of {"train", "val", "test"}
+        Splits to write now (e.g. only ``("test",)`` to evaluate): the plan, its index and every
+        sequence are the same as in a full write, which a later call with the other splits completes.
 
     Returns
     -------
@@ -207,6 +210,9 @@ def simulate_dataset(out_dir, plan: DatasetPlan | None = None, *, workers: int |
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise SimulationError(f"workers must be a positive integer (processes) or None, got {workers!r}")
     plan = plan or DatasetPlan()
+    unknown = sorted(set(splits) - {"train", "val", "test"})
+    if unknown or not splits:
+        raise SimulationError(f"splits must be a non-empty subset of train, val, test; got {list(splits)!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     planned = json.loads(json.dumps(dataclasses.asdict(plan), default=str))
@@ -225,7 +231,7 @@ def simulate_dataset(out_dir, plan: DatasetPlan | None = None, *, workers: int |
     todo = []
     for split, name, job in plan.jobs():
         seq_dir = out / split / name
-        if (seq_dir / "meta.json").is_file():
+        if split not in splits or (seq_dir / "meta.json").is_file():
             continue
         todo.append((str(seq_dir), job, split))
     with atomic_output(index, overwrite=True) as tmp:

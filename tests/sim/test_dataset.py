@@ -7,7 +7,7 @@ import pytest
 
 from hybridstereo.cli import main
 from hybridstereo.io.dataset import open_sequence
-from hybridstereo.sim import (DatasetPlan, RigSettings, SimulationSettings, Simulator, motorcycle_settings,
+from hybridstereo.sim import (DatasetPlan, RigSettings, SimulationError, SimulationSettings, Simulator, motorcycle_settings,
                               simulate_dataset, simulate_sequence, stereo_pair_source, write_sequence)
 
 
@@ -62,6 +62,21 @@ def test_dataset_splits_are_fixed_by_seed_and_resume(tmp_path):
     assert simulate_dataset(tmp_path, plan, workers=1, progress=False) == []  # resumed: nothing left to do
     manifest = json.loads((tmp_path / "dataset.json").read_text())
     assert len(manifest["splits"]["train"]) == 2
+
+
+def test_dataset_writes_one_split_as_a_full_write_would(tmp_path):
+    rig = RigSettings(width=48, height=36, focal_px=340.608 * 48 / 346)
+    plan = DatasetPlan(n_train=2, n_val=1, n_test=0, duration_s=0.05, seed=3, real_pair_in_test=False, rig=rig)
+    (val_only,) = simulate_dataset(tmp_path / "part", plan, workers=1, progress=False, splits=("val",))
+    assert [p.parent.name for p in (tmp_path / "part").glob("*/*") if p.is_dir()] == ["val"]
+    full = simulate_dataset(tmp_path / "full", plan, workers=1, progress=False)
+    (full_val,) = [d for d in full if "/val/" in d]
+    a, b = open_sequence(val_only), open_sequence(full_val)
+    same = lambda meta: {k: v for k, v in meta.items() if k != "stats"}  # noqa: E731 (stats hold wall times)
+    assert same(a.meta) == same(b.meta) and np.array_equal(a.events("left").t, b.events("left").t)
+    assert len(simulate_dataset(tmp_path / "part", plan, workers=1, progress=False)) == 2  # the rest completes it
+    with pytest.raises(SimulationError, match="splits"):
+        simulate_dataset(tmp_path / "part", plan, workers=1, progress=False, splits=("tset",))
 
 
 def test_cli_simulate_writes_one_sequence_folder(tmp_path, capsys):
