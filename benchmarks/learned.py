@@ -26,7 +26,8 @@ import torch
 
 from hybridstereo import cpu_info
 from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, CostVolume, StreamingActiveEventNetPlus,
-                                  export_onnx, fold_batchnorm, prepare_for_inference, to_channels_last)
+                                  export_onnx, fold_batchnorm, fuse_activations, prepare_for_inference,
+                                  to_channels_last)
 
 
 def interleaved_medians_ms(fns, *, repeats: int, warmup: int = 1) -> list[float]:
@@ -59,7 +60,7 @@ def bf16(fn):
 def report(title, rows, reference):
     print(f"\n{title}")
     for name, ms in rows:
-        print(f"  {name:<38s} {ms:9.1f} ms   {rows[0][1] / ms if reference else 1.0:5.2f}x vs {rows[0][0]}")
+        print(f"  {name:<44s} {ms:9.1f} ms   {rows[0][1] / ms if reference else 1.0:5.2f}x vs {rows[0][0]}")
 
 
 def bench_cost_volume(height, width, max_disp, repeats):
@@ -90,12 +91,15 @@ def bench_network(height, width, max_disp, repeats, threads, onnx):
     net_cl.load_state_dict(net.state_dict())
     net_cl = to_channels_last(net_cl)
     folded = fold_batchnorm(copy.deepcopy(net))
-    fast = prepare_for_inference(copy.deepcopy(net), "bf16")  # what predict(precision="bf16") runs
+    fused_contiguous = fuse_activations(fold_batchnorm(copy.deepcopy(net)))
+    fast = prepare_for_inference(copy.deepcopy(net))  # what predict runs (channels-last, any precision)
     cl = [t.contiguous(memory_format=torch.channels_last) for t in (left, right)]
     variants = [("eager loop fp32 (reference)", lambda: reference(left, right)),
                 ("eager loop fp32, fused head", lambda: loop(left, right)),
                 ("eager batched fp32", lambda: net(left, right)),
-                ("eager batched fp32, BatchNorm folded", lambda: folded(left, right))]
+                ("eager batched fp32, BatchNorm folded", lambda: folded(left, right)),
+                ("fp32, BN+act fused, contiguous", lambda: fused_contiguous(left, right)),
+                ("fp32, BN+act fused, channels-last (predict)", lambda: fast(left, right))]
     if cpu_info().bf16_convolutions:
         variants += [("eager batched bf16 autocast", bf16(lambda: net(left, right))),
                      ("eager batched bf16, channels-last", bf16(lambda: net_cl(*cl))),

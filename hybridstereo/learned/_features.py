@@ -74,6 +74,9 @@ class FeatureNet(nn.Module):
         super().__init__()
         self.extract = FeatureExtractor(in_channels=in_channels, conv=conv)
         self.reduce = ChannelReduction(FeatureExtractor.out_channels)
+        self.channels_last_input = False  # set by learned.to_channels_last (inference)
 
     def forward(self, x):
+        if self.channels_last_input:
+            x = x.contiguous(memory_format=torch.channels_last)
         return self.reduce(self.extract(x))

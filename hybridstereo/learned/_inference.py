@@ -15,10 +15,20 @@ from ._errors import ModelSettingsError
 
 
 def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
-    """Store the 4-D convolution weights of ``model`` channels-last, in place (Conv3d weights stay as they are)."""
+    """Store the 4-D convolution weights of ``model`` channels-last, in place (Conv3d weights stay as they are),
+    and have its feature extractors (modules with a ``channels_last_input`` flag) turn their input to that layout.
+
+    Weights alone are not enough: a contiguous input (every batch of bins flattened from ``[B, T, C, H, W]``)
+    keeps oneDNN converting layouts at each layer. Measured on 2 AMD EPYC (Zen 5) threads, fp32, 352×272:
+    ActiveEventNet 458 ms contiguous, 458 ms with channels-last weights only, 294 ms with the input too;
+    ActiveEventNet+ (T = 3) 1955, 1701, 918 ms.
+    """
     for p in model.parameters():
         if p.ndim == 4:
             p.data = p.data.contiguous(memory_format=torch.channels_last)
+    for m in model.modules():
+        if hasattr(m, "channels_last_input"):
+            m.channels_last_input = True
     return model
 
 
@@ -113,9 +123,9 @@ def fuse_activations(model: torch.nn.Module) -> torch.nn.Module:
 
 
 def prepare_for_inference(model: torch.nn.Module, precision: str = "fp32") -> torch.nn.Module:
-    """All rewrites above, in place: eval mode, BatchNorm folded, activations fused, and for
-    ``precision="bf16"`` channels-last weights. What :func:`~hybridstereo.learned.predict` and
-    ``hybridstereo eval`` do to a network they load themselves."""
-    fuse_activations(fold_batchnorm(model.eval()))
-    return to_channels_last(model) if precision == "bf16" else model
+    """All rewrites above, in place: eval mode, BatchNorm folded, activations fused, channels-last
+    layout (in fp32 as in bf16; see :func:`to_channels_last`). What :func:`~hybridstereo.learned.predict`
+    and ``hybridstereo eval`` do to a network they load themselves. ``precision`` is kept for callers
+    that pass it; every precision gets the same rewrites."""
+    return to_channels_last(fuse_activations(fold_batchnorm(model.eval())))
 

@@ -87,8 +87,11 @@ class DenseFeatures(nn.Module):
             *conv_bn(32, 64, 3, stride=2), nn.ReLU(inplace=True),
             *conv_bn(64, 64, 3), nn.ReLU(inplace=True),
             nn.Conv2d(64, channels, 3, padding=1))
+        self.channels_last_input = False  # set by learned.to_channels_last (inference)
 
     def forward(self, x):
+        if self.channels_last_input:
+            x = x.contiguous(memory_format=torch.channels_last)
         return self.net(x)
 
 

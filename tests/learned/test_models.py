@@ -232,6 +232,35 @@ def test_folded_batchnorm_gives_the_same_output():
             rewrite(ActiveEventNet(max_disp=48))
 
 
+def test_prepared_networks_run_channels_last_and_answer_as_before():
+    from hybridstereo.learned import ActiveEventNetPlus, ActiveEventNetPlusSeeded, prepare_for_inference
+
+    from .conftest import randomise_batchnorm, small_pair
+
+    torch.manual_seed(4)
+    left, right = small_pair(seed=10)
+    lp, rp = small_pair(bins=2, seed=11)
+    seed = torch.full((1, 64, 128), 9.0)
+    seed[:, :, :40] = float("nan")
+    for net, inputs, extra in ((ActiveEventNet(max_disp=48), (left, right), {}),
+                               (ActiveEventNetPlus(max_disp=48, num_bins=2), (lp, rp), {}),
+                               (ActiveEventNetPlusSeeded(max_disp=48, num_bins=2), (lp, rp), {"seed": seed})):
+        net = randomise_batchnorm(net).eval()
+        layouts = []  # is each features output channels-last?
+        hook = net.features.register_forward_hook(
+            lambda m, args, out: layouts.append(out.is_contiguous(memory_format=torch.channels_last)))
+        with torch.no_grad():
+            plain = net(*inputs, **extra)
+            n_plain = len(layouts)
+            prepared = prepare_for_inference(net)(*inputs, **extra)
+        hook.remove()
+        plain, prepared = (x[0] if isinstance(x, tuple) else x for x in (plain, prepared))
+        assert torch.allclose(plain, prepared, atol=1e-3), float((plain - prepared).abs().max())
+        assert not any(layouts[:n_plain]) and all(layouts[n_plain:]), layouts
+        weights = [p for p in net.parameters() if p.ndim == 4 and p.shape[-1] > 1]
+        assert weights and all(p.is_contiguous(memory_format=torch.channels_last) for p in weights)
+
+
 
 @requires_bf16
 def test_fused_network_runs_in_bf16():
