@@ -44,7 +44,9 @@ def _inputs(net, height, width):
 def count_macs(net, height, width) -> float:
     """MACs of one forward pass (see the module docstring)."""
     args, extra = _inputs(net, height, width)
-    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
+    # with autograd on: under no_grad / inference_mode the cost volume runs fused oneDNN convolutions
+    # (conv2d_activation) that the counter does not see, and the count came out at half the real one
+    with FlopCounterMode(display=False) as counter:
         net(*args, **extra)
     return counter.get_total_flops() / 2
 

@@ -226,7 +226,7 @@ def _pad_hints(x, num_disp):
 def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "auto", device=None,
             times_us=None, window_us: int | None = None, max_disp: int | None = None,
             return_confidence: bool = False, batch_size: int = 4, hints=None, hint_confidence=None,
-            guidance=None, frames_left=None, frames_right=None, frame_times_us=None):
+            guidance=None, frames_left=None, frames_right=None, frame_times_us=None, f_mod=None):
     """Disparity of the left view with ActiveEventNet, ActiveEventNet+ or its events + frames fusion.
 
     Parameters
@@ -240,7 +240,7 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     model : {"activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion", "activeeventnet_plus_seeded"} or a network instance
         ``"activeeventnet_plus_seeded"`` refines a classical seed: ``hints`` / ``hint_confidence`` are
         its seed; with event streams and no hints it computes census_pattern itself
-        (:func:`classical_hints`, the projector frequency estimated from the events).
+        (:func:`classical_hints`, at the projector frequency ``f_mod``).
     weights : str or Path, optional
         A safetensors file; None means the shipped weights of ``model`` (a network instance is then
         used as it is).
@@ -280,6 +280,10 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         None: events only.
     frame_times_us : int or array of int, shape (F,), optional
         Time of each frame (µs, the event time base), oldest first; required with event streams.
+    f_mod : float, optional
+        Projector frequency (Hz) for the seeded network's own census_pattern seed; None estimates it
+        from the events of each call (measured: +165 ms per one-label call at 346×260, AMD EPYC, so a
+        live caller should pass it).
 
     Returns
     -------
@@ -308,6 +312,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     seeded = isinstance(net, ActiveEventNetPlusSeeded)
     if return_confidence and not isinstance(net, (ActiveEventNet, ActiveEventNetPlusSeeded)):
         raise ModelSettingsError("return_confidence is offered for ActiveEventNet and the seeded network only")
+    if f_mod is not None and not seeded:
+        raise ModelSettingsError("f_mod: only the seeded network computes a census_pattern seed (pass hints otherwise)")
     if seeded and guidance is not None:
         raise ModelSettingsError("guidance: the seeded network takes its hints as a seed, not as guidance")
     if isinstance(left, EventStream):
@@ -326,7 +332,7 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         times = np.atleast_1d(np.asarray(times_us, dtype=np.int64))
         window = _default_window(times) if window_us is None else int(window_us)
         hints, hint_confidence = classical_hints(left, right, times_us, window, method="census_pattern",
-                                                 max_disp=net.settings.max_disp)
+                                                 max_disp=net.settings.max_disp, f_mod=f_mod)
     hx, cx = _hint_inputs(hints, hint_confidence, lx.shape[0], lx.shape[-2:], batched)
     fx = _frame_inputs(net, frames_left, frames_right, frame_times_us,
                        times_us if isinstance(left, EventStream) else None, lx.shape[0], lx.shape[-2:])

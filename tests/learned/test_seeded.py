@@ -152,6 +152,13 @@ def test_predict_runs_the_seeded_network_on_census_pattern_it_computes_itself():
     given = np.where(np.isfinite(hints), 12.0, np.nan).astype(np.float32)
     np.testing.assert_array_equal(predict(left, right, model=net, times_us=times, window_us=50_000, hints=given),
                                   np.full_like(out, 12.0))
+    # a known projector frequency is passed on to census_pattern
+    wrong, _ = classical_hints(left, right, times, 50_000, method="census_pattern", max_disp=32, f_mod=47.0)
+    assert not np.array_equal(wrong, hints, equal_nan=True)  # a frequency the projector does not have
+    np.testing.assert_array_equal(predict(left, right, model=net, times_us=times, window_us=50_000, f_mod=47.0),
+                                  fill_seed(torch.from_numpy(wrong))[0].numpy())
+    with pytest.raises(ModelSettingsError, match="f_mod"):
+        predict(left, right, model="activeeventnet", times_us=times, window_us=50_000, f_mod=60.0)
     with pytest.raises(ShapeError, match="needs its seed"):
         predict(torch.zeros(1, 2, 3, 64, 160), torch.zeros(1, 2, 3, 64, 160), model=net)
     with pytest.raises(ModelSettingsError, match="not as guidance"):

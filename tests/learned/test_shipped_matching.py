@@ -11,9 +11,8 @@ import pytest
 
 from hybridstereo.learned import SHIFTS_PX, matching_check, shipped_weights_path
 
-#: Interim bar of the shipped ActiveEventNet (the issue's target is 1 px; its worst case is 1.03 px, see
-#: hybridstereo/weights/README.md); ActiveEventNet+ meets the target.
-BAR_PX = {"activeeventnet": 1.5, "activeeventnet_plus": 1.0}
+#: The issue's bar, for both shipped networks (worst cases 0.84 and 0.82 px: hybridstereo/weights/README.md).
+BAR_PX = {"activeeventnet": 1.0, "activeeventnet_plus": 1.0}
 
 
 @pytest.mark.parametrize("model", sorted(BAR_PX))
