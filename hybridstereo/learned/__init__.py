@@ -20,12 +20,12 @@ from ._matching import SHIFTS_PX, matching_check
 from ._predict import check_device, load_network, pad_for_network, predict
 from ._seeded import ActiveEventNetPlusSeeded
 from ._settings import ActiveEventNetPlusSeededSettings, ActiveEventNetPlusSettings, ActiveEventNetSettings
-from ._streaming import StreamingActiveEventNetPlus
+from ._streaming import StreamingActiveEventNetPlus, StreamingActiveEventNetPlusSeeded
 from ._weights import load_weights, save_weights, shipped_weights_path
 
 __all__ = [
     "COST_VOLUMES", "MODALITIES", "SHIFTS_PX", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusFusion",
     "ActiveEventNetPlusFusionSettings", "ActiveEventNetPlusSeeded", "ActiveEventNetPlusSeededSettings", "ActiveEventNetPlusSettings", "ActiveEventNetSettings", "CostFusion",
-    "CostVolume", "GuidanceSettings", "MissingFramesError", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "WeightsError",
+    "CostVolume", "GuidanceSettings", "MissingFramesError", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "StreamingActiveEventNetPlusSeeded", "WeightsError",
     "check_device", "classical_hints", "export_onnx", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_network", "load_weights", "matching_check", "modulate_cost", "pad_for_network", "pool_hints", "predict", "prepare_for_inference", "save_weights", "shipped_weights_path", "to_channels_last",
 ]

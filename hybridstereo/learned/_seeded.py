@@ -215,15 +215,31 @@ class ActiveEventNetPlusSeeded(nn.Module):
         if stages not in ("last", "train"):
             raise ModelSettingsError(f"stages must be 'last' or 'train', got {stages!r}")
         self._check(left, right, seed, seed_confidence)
+        b, t = left.shape[:2]
+        # one features pass over every bin of both views (in training, BatchNorm pools them all)
+        feats = self.features(torch.cat((left.flatten(0, 1), right.flatten(0, 1))))
+        fl, fr = feats.unflatten(0, (2 * b, t)).chunk(2)  # [B, T, 32, h, w] each
+        return self.decode(fl, fr, left[:, -1], seed, seed_confidence, stages=stages)
+
+    def encode_bin(self, left: torch.Tensor, right: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Features ``[B, 32, H/4, W/4]`` of one bin pair ``[B, C, H, W]`` each (what streaming caches per bin)."""
+        feats = self.features(torch.cat((left, right)))
+        return feats.chunk(2)
+
+    def decode(self, fl: torch.Tensor, fr: torch.Tensor, reference: torch.Tensor, seed: torch.Tensor,
+               seed_confidence=None, *, stages: str = "last"):
+        """Everything after the features: disparity and confidence ``[B, H, W]`` (see :meth:`forward`).
+
+        ``fl``, ``fr``: per-bin features ``[B, T, 32, h, w]``, oldest first (:meth:`encode_bin`); ``reference``:
+        the newest bin's left input ``[B, C, H, W]``; ``seed``, ``seed_confidence``: ``[B, H, W]``.
+        """
         s = self.settings
-        b, t, c, height, width = left.shape
+        b, t = fl.shape[:2]
+        height, width = reference.shape[-2:]
         valid = torch.isfinite(seed)
         conf = (valid.float() if seed_confidence is None else
                 torch.where(valid, torch.nan_to_num(seed_confidence.float(), nan=0.0).clamp(0, 1), 0.0))
         filled, distance = fill_seed(seed)
-
-        feats = self.features(torch.cat((left.flatten(0, 1), right.flatten(0, 1))))
-        fl, fr = feats.unflatten(0, (2 * b, t)).chunk(2)  # [B, T, 32, h, w] each
         h, w = fl.shape[-2:]
         scale = s.max_disp / s.num_disp
         coarse_q = soft_argmin(self.coarse(fl[:, -1], fr[:, -1]) * self.coarse_scale)[0] * scale + (scale - 1) / 2
@@ -246,7 +262,7 @@ class ActiveEventNetPlusSeeded(nn.Module):
         band_offset = (probs * self.offsets.reshape(1, -1, 1, 1)).sum(1, keepdim=True)  # px
         aux = torch.cat((band_offset / s.band_px, (centre - fill_q) / s.band_px, pool(valid.float()), pool(conf),
                          dist_q / _FAR_PX, fill_q / s.max_disp), dim=1)
-        full = torch.cat((left[:, -1], (filled / s.max_disp)[:, None], valid.float()[:, None], conf[:, None],
+        full = torch.cat((reference, (filled / s.max_disp)[:, None], valid.float()[:, None], conf[:, None],
                           (distance / _FAR_PX)[:, None]), dim=1)
         residual, logit = self.refine(full, torch.cat((fused, fl[:, -1].detach(), aux.detach()), dim=1))
         up = lambda x: F.interpolate(x[:, None], size=(height, width), mode="bilinear", align_corners=False)[:, 0]  # noqa: E731

@@ -1,8 +1,8 @@
-"""Causal streaming inference for ActiveEventNet+ (DESIGN §6).
+"""Causal streaming inference for ActiveEventNet+ and the seeded network (DESIGN §6).
 
-Each new bin pair costs one front-end pass (features … hourglass 1); the hourglass-1 outputs of the
-last T bins stay in a bounded deque, and only the per-pixel recurrence over them, hourglasses 2–3
-and the last head are rerun. The output is the windowed model's output on the same T bins.
+Each new bin pair costs one front-end pass (ActiveEventNet+: features … hourglass 1; the seeded network:
+features); the per-bin results of the last T bins stay in a bounded deque, and only what follows them is
+rerun. The output is the windowed model's output on the same T bins.
 """
 
 from __future__ import annotations
@@ -78,3 +78,61 @@ class StreamingActiveEventNetPlus:
         ref_hints, ref_confidence = self._hints[self.model.reference_index(len(self._cache))]
         prior = self.model._prior(ref_hints, ref_confidence, guidance)
         return self.model.decode(torch.stack(tuple(self._cache), dim=1), size, prior=prior)
+
+
+class StreamingActiveEventNetPlusSeeded:
+    """Bin-by-bin predictor over an :class:`~hybridstereo.learned.ActiveEventNetPlusSeeded` (causal).
+
+    Each :meth:`push` runs the features of the new bin pair only; the features of the last T bins stay in a
+    bounded deque, and the band search around the new seed, the temporal cell and the refinement are rerun
+    on them (the band follows each label's own seed, so it cannot be cached). The output equals the
+    windowed network's on the last ``min(pushed, T)`` bins. Memory: at most T feature pairs
+    ``[B, 32, H/4, W/4]``.
+
+    Parameters
+    ----------
+    model : ActiveEventNetPlusSeeded
+        Used as it is (eval mode, on its device).
+    """
+
+    def __init__(self, model):
+        from ._seeded import ActiveEventNetPlusSeeded
+
+        if not isinstance(model, ActiveEventNetPlusSeeded):
+            raise ModelSettingsError(f"model must be an ActiveEventNetPlusSeeded, got {type(model).__name__}")
+        self.model = model
+        self.num_bins = model.settings.num_bins
+        self._cache: deque[tuple[torch.Tensor, torch.Tensor]] = deque(maxlen=self.num_bins)
+        self._shape: tuple | None = None
+
+    @property
+    def cached_bins(self) -> int:
+        """Number of bins currently held (≤ T)."""
+        return len(self._cache)
+
+    def reset(self) -> None:
+        """Forget the cached bins (start of a new sequence)."""
+        self._cache.clear()
+        self._shape = None
+
+    @torch.no_grad()
+    def push(self, left: torch.Tensor, right: torch.Tensor, seed: torch.Tensor, seed_confidence=None):
+        """Add one bin pair ``[B, C, H, W]`` and return ``(disparity, confidence)`` ``[B, H, W]`` for it.
+
+        ``seed`` / ``seed_confidence``: this bin's classical answer ``[B, H, W]`` (px, NaN = none) and its
+        confidence (None: 1 where there is a seed).
+        """
+        for name, x in (("left", left), ("right", right)):
+            if not isinstance(x, torch.Tensor) or x.ndim != 4:
+                raise ShapeError(f"{name}: expected a tensor [B, C, H, W], found "
+                                 f"{tuple(x.shape) if isinstance(x, torch.Tensor) else type(x).__name__}")
+        if self._shape is not None and tuple(left.shape) != self._shape:
+            raise ShapeError(f"left: shape {tuple(left.shape)} differs from the cached bins {self._shape}; "
+                             "call reset() first")
+        # the windowed network's checks, on this bin as a window of one
+        self.model._check(left[:, None], right[:, None], seed, seed_confidence)
+        self._cache.append(self.model.encode_bin(left, right))
+        self._shape = tuple(left.shape)
+        fl = torch.stack([f for f, _ in self._cache], dim=1)
+        fr = torch.stack([f for _, f in self._cache], dim=1)
+        return self.model.decode(fl, fr, left, seed, seed_confidence)

@@ -49,3 +49,33 @@ def test_reset_and_shape_change():
     assert stream.push(*small_pair(height=48, width=64)).shape == (1, 48, 64)
     with pytest.raises(ModelSettingsError):
         StreamingActiveEventNetPlus(ActiveEventNet(max_disp=48))
+
+
+def test_seeded_streaming_equals_the_windowed_network_and_follows_each_seed():
+    from hybridstereo.learned import ActiveEventNetPlusSeeded, StreamingActiveEventNetPlusSeeded
+
+    torch.manual_seed(5)
+    model = randomise_batchnorm(ActiveEventNetPlusSeeded(max_disp=48, num_bins=3)).eval()
+    for p in model.refine.parameters():  # a trained-looking refinement (its residual starts at 0)
+        p.data.add_(0.05 * torch.randn_like(p))
+    left, right = small_pair(bins=5, height=32, width=208, seed=6)
+    seeds = torch.full((5, 1, 32, 208), float("nan"))
+    for k in range(5):
+        seeds[k, :, ::3, ::5] = 6.0 + 2 * k  # another seed at every bin: the band must follow it
+    stream = StreamingActiveEventNetPlusSeeded(model)
+    with torch.no_grad():
+        for k in range(5):
+            disparity, confidence = stream.push(left[:, k], right[:, k], seeds[k])
+            first = max(0, k - 2)
+            windowed = model(left[:, first:k + 1], right[:, first:k + 1], seeds[k])
+            assert stream.cached_bins == min(k + 1, 3)
+            torch.testing.assert_close(disparity, windowed[0], atol=1e-4, rtol=0)
+            torch.testing.assert_close(confidence, windowed[1], atol=1e-5, rtol=0)
+        other = stream.push(left[:, 4], right[:, 4], seeds[0])[0]
+        assert (other - disparity).abs().mean() > 1.0  # the band follows the seed it is given
+    with pytest.raises(ShapeError, match="reset"):
+        stream.push(*small_pair(height=48, width=208), torch.zeros(1, 48, 208))
+    with pytest.raises(ShapeError, match="seed"):
+        stream.push(left[:, 0], right[:, 0], torch.zeros(1, 16, 208))
+    with pytest.raises(ModelSettingsError):
+        StreamingActiveEventNetPlusSeeded(ActiveEventNet(max_disp=48))
