@@ -71,6 +71,9 @@ def register(subparsers):
     p.add_argument("--seed-method", default="simulated", choices=["simulated", "census_pattern", "census", "sgbm"],
                    help="activeeventnet_plus_seeded: seeds drawn from the ground truth (default) or this matcher's "
                         "answers, precomputed once per cached sample (curriculum scenes keep simulated seeds)")
+    p.add_argument("--refine-width", type=positive_int, default=32,
+                   help="activeeventnet_plus_seeded: channels of its full-resolution refinement (default 32; 16 "
+                        "is about half the work per map)")
     p.add_argument("--crop-schedule", type=_crop_schedule, default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")
@@ -103,7 +106,7 @@ def run(args) -> int:
     extra = {} if args.recipe == "paper" else dict(warmup_steps=args.warmup_steps, curriculum=args.curriculum,
                                                       ema_decay=args.ema_decay, init=args.init,
                                                       temporal_residual=args.temporal_residual,
-                                                      seed_method=args.seed_method)
+                                                      seed_method=args.seed_method, refine_width=args.refine_width)
     settings = make(
         model=args.model, modality=modality, frame_rate_hz=frame_rate, max_disp=args.max_disp,
         cost_volume=args.cost_volume, conv=args.conv,

@@ -177,7 +177,7 @@ class ActiveEventNetPlusSeeded(nn.Module):
         band_channels = s.groups * len(self.offsets)
         self.temporal = TemporalFusion(band_channels, s.hidden, cell=s.temporal_cell)
         aux = 6  # band offset, centre − fill, seed validity, confidence, distance, fill (all pooled)
-        self.refine = _SeedUNet(s.in_channels, band_channels + s.feature_channels + aux)
+        self.refine = _SeedUNet(s.in_channels, band_channels + s.feature_channels + aux, width=s.refine_width)
 
     def _check(self, left, right, seed, seed_confidence):
         for name, x in (("left", left), ("right", right)):

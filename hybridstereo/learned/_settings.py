@@ -163,6 +163,9 @@ class ActiveEventNetPlusSeededSettings:
     feature_channels : int
     hidden_channels : int
         Width of the temporal cell.
+    refine_width : int
+        Channels of the full-resolution refinement U-Net (its 1/2 and 1/4 levels have twice as many): most of
+        the network's work at 346×260 (7.4 of 11.7 GMAC at 32).
     """
 
     max_disp: int = 96
@@ -174,6 +177,7 @@ class ActiveEventNetPlusSeededSettings:
     groups: int = 4
     feature_channels: int = 32
     hidden_channels: int = 24
+    refine_width: int = 32
 
     def __post_init__(self):
         _max_disp(self.max_disp)
@@ -188,6 +192,7 @@ class ActiveEventNetPlusSeededSettings:
         if self.feature_channels % self.groups:
             raise ModelSettingsError(f"groups ({self.groups}) must divide feature_channels ({self.feature_channels})")
         _positive_int("hidden_channels", self.hidden_channels, maximum=MAX_CHANNELS)
+        _positive_int("refine_width", self.refine_width, maximum=MAX_CHANNELS)
 
     @property
     def num_disp(self) -> int:

@@ -110,6 +110,9 @@ class TrainSettings:
         ActiveEventNet+ and the fusion: a skip around the temporal cell (see
         :class:`~._temporal.TemporalFusion`); with ``init="identity"`` an ActiveEventNet+ fine-tuned
         from ActiveEventNet weights starts as that network. False is the paper's form.
+    refine_width : int
+        The seeded network: channels of its full-resolution refinement (its speed; see
+        :class:`~hybridstereo.learned.ActiveEventNetPlusSeededSettings`).
     seed_method : {"simulated", "census_pattern", "census", "sgbm"}
         The seeded network: seeds drawn from the ground truth (``"simulated"``, :mod:`._seeds`) or this
         matcher's real answers, precomputed per sample (:mod:`._seed_cache`; curriculum scenes keep
@@ -159,6 +162,7 @@ class TrainSettings:
     init: str = "identity"
     temporal_residual: bool = True
     seed_method: str = "simulated"
+    refine_width: int = 32
     crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
     stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
     precision: str = "auto"
@@ -219,6 +223,8 @@ class TrainSettings:
             raise ModelSettingsError("curriculum: scenes have no APS frames; a modality with frames needs curriculum=0")
         if self.seed_method not in SEED_METHODS:
             raise ModelSettingsError(f"seed_method must be one of {SEED_METHODS}, got {self.seed_method!r}")
+        if self.refine_width != 32 and not self.seeded:
+            raise ModelSettingsError(f"refine_width is for model='activeeventnet_plus_seeded', got {self.model!r}")
         if self.seed_method != "simulated" and not self.seeded:
             raise ModelSettingsError(f"seed_method {self.seed_method!r} is for model='activeeventnet_plus_seeded'")
         if self.seeded and self.representation != "paper_image":
@@ -256,7 +262,8 @@ class TrainSettings:
                 model = ActiveEventNet(**common)
             elif self.seeded:
                 model = ActiveEventNetPlusSeeded(max_disp=self.max_disp, in_channels=in_channels,
-                                                 num_bins=self.num_bins, temporal_cell=self.temporal_cell)
+                                                 num_bins=self.num_bins, temporal_cell=self.temporal_cell,
+                                                 refine_width=self.refine_width)
             elif self.model == "activeeventnet_plus_fusion":
                 model = ActiveEventNetPlusFusion(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins,
                                                  modality=self.modality, temporal_residual=self.temporal_residual)

@@ -49,9 +49,15 @@ def test_band_correlation_peaks_at_the_true_disparity():
     torch.testing.assert_close(inner[:, 6], (left ** 2).mean(1)[..., 8:])
 
 
-def test_untrained_network_returns_the_filled_seed():
+@pytest.mark.parametrize("refine_width", [32, 16])
+def test_untrained_network_returns_the_filled_seed(refine_width, tmp_path):
+    from hybridstereo.learned import load_weights, save_weights
+
     torch.manual_seed(1)
-    net = ActiveEventNetPlusSeeded(max_disp=48)
+    net = ActiveEventNetPlusSeeded(max_disp=48, refine_width=refine_width)
+    assert net.refine.enc1[0].out_channels == refine_width
+    save_weights(net, tmp_path / "w.safetensors")  # the width travels with the weights
+    assert load_weights(tmp_path / "w.safetensors").settings.refine_width == refine_width
     left, right = torch.randn(2, 3, 3, H, W), torch.randn(2, 3, 3, H, W)
     seed = _seeds()
     filled, _ = fill_seed(seed)
