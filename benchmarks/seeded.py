@@ -8,7 +8,8 @@ One simulated ``indoor`` recording (346×260, projector at 60 Hz, 1 s, seed 0); 
 ``--labels`` label times, one map per call, as a live pipeline asks for it. Rows, timed in interleaved
 rounds (median ms): census_pattern alone (``classical_hints`` at the known 60 Hz), the network alone on
 that seed (``predict`` with ``hints=``), and ``predict`` on the event streams computing its own seed
-with ``f_mod=60`` (the target: ≤ 150 ms on 2 AVX2 cores) and with the frequency estimated per call. Also ActiveEventNet on the same call pattern, as the peer. Weights: ``--weights``,
+with ``f_mod=60`` (the target: ≤ 150 ms on 2 AVX2 cores) and with the frequency estimated per call; and
+all labels in one call, where the network streams (one features pass per new bin). Also ActiveEventNet on the same call pattern, as the peer. Weights: ``--weights``,
 else the shipped file, else a random network (the work does not depend on the weights).
 """
 
@@ -68,6 +69,11 @@ def main(argv=None):
     }
     for fn in rows.values():  # warm-up: Numba compilation, oneDNN primitive caches
         fn(times[0])
+    one_call = []  # all labels in one call: they are one bin apart, so the network streams its features
+    for _ in range(args.rounds):
+        t0 = time.perf_counter()
+        predict(sim.left, sim.right, model=seeded, times_us=times, window_us=window, f_mod=60.0)
+        one_call.append((time.perf_counter() - t0) * 1e3 / len(times))
     timings = {name: [] for name in rows}
     for _ in range(args.rounds):
         for t in times:
@@ -77,6 +83,7 @@ def main(argv=None):
                 timings[name].append((time.perf_counter() - t0) * 1e3)
     reference = statistics.median(timings["seeded predict, seed included"])
     print(f"medians over {args.rounds} rounds x {len(times)} labels, one map per call")
+    timings[f"seeded predict, {len(times)} labels in one call (per map)"] = one_call
     for name, values in timings.items():
         ms = statistics.median(values)
         print(f"  {name:<40s} {ms:8.1f} ms   {ms / reference:5.2f}x seeded predict")

@@ -81,6 +81,37 @@ def _default_window(times):
     return int(np.median(np.diff(np.sort(times))))
 
 
+def _one_bin_apart(inputs: torch.Tensor) -> bool:
+    """Windows ``[N, T, C, H, W]`` that overlap bin for bin (labels one bin apart): they can stream."""
+    if inputs.ndim != 5 or inputs.shape[0] < 2 or inputs.shape[1] < 2:
+        return False
+    return bool(torch.equal(inputs[1:, :-1], inputs[:-1, 1:]))  # sample i's bins k + 1 = sample i + 1's bins k
+
+
+def _seeded_streamed(net, lx, rx, hx, cx, device):
+    """The seeded network over labels one bin apart: one features pass per new bin (as
+    :class:`~._streaming.StreamingActiveEventNetPlusSeeded`), the first label's T bins, then one bin a label.
+
+    Returns padded ``disparity``, ``confidence`` ``[N, H', W']`` and the rows of padding on top."""
+    from collections import deque
+
+    t = lx.shape[1]
+    cache = deque(maxlen=t)
+    disparities, confidences = [], []
+    for i in range(lx.shape[0]):
+        for k in (range(t) if i == 0 else [t - 1]):
+            pair = [pad_for_network(x[i:i + 1, k].to(device), net.settings.num_disp)[0] for x in (lx, rx)]
+            cache.append(net.encode_bin(*pair))
+        reference, top = pad_for_network(lx[i:i + 1, -1].to(device), net.settings.num_disp)
+        seed = _pad_hints(hx[i:i + 1].to(device), net.settings.num_disp)
+        confidence = None if cx is None else _pad_hints(cx[i:i + 1].to(device), net.settings.num_disp)
+        disp, conf = net.decode(torch.stack([f for f, _ in cache], 1), torch.stack([f for _, f in cache], 1),
+                                reference, seed, confidence)
+        disparities.append(disp)
+        confidences.append(conf)
+    return torch.cat(disparities), torch.cat(confidences), top
+
+
 def _stream_inputs(left, right, net, times_us, window_us):
     from ..events import EventStream
     from ..representations import paper_image
@@ -345,7 +376,11 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     disparities, confidences = [], []
     try:
         with torch.inference_mode(), autocast:
-            for i in range(0, lx.shape[0], batch_size):
+            if seeded and _one_bin_apart(lx):
+                disp, conf, top = _seeded_streamed(net, lx, rx, hx, cx, device)
+                disparities.append(disp[:, top:, :width].float().cpu())
+                confidences.append(conf[:, top:, :width].float().cpu())
+            for i in range(0, 0 if disparities else lx.shape[0], batch_size):
                 pair = []
                 for x in (lx[i:i + batch_size], rx[i:i + batch_size]):
                     padded, top = pad_for_network(x.to(device), net.settings.num_disp)

@@ -165,6 +165,17 @@ def test_predict_runs_the_seeded_network_on_census_pattern_it_computes_itself():
                                   fill_seed(torch.from_numpy(wrong))[0].numpy())
     with pytest.raises(ModelSettingsError, match="f_mod"):
         predict(left, right, model="activeeventnet", times_us=times, window_us=50_000, f_mod=60.0)
+    # labels one bin apart stream (one features pass per new bin): the same maps as one call per label
+    for p in net.refine.parameters():
+        p.data.add_(0.05 * torch.randn_like(p))
+    spaced = [500_000, 550_000, 600_000]
+    together = predict(left, right, model=net, times_us=spaced, window_us=50_000, f_mod=60.0)
+    for k, t in enumerate(spaced):
+        alone = predict(left, right, model=net, times_us=t, window_us=50_000, f_mod=60.0)
+        np.testing.assert_allclose(together[k], alone, atol=1e-4)
+    first_seed, _ = classical_hints(left, right, [500_000], 50_000, method="census_pattern", max_disp=32, f_mod=60.0)
+    filled_first = fill_seed(torch.from_numpy(first_seed))[0][0].numpy()
+    assert np.abs(together[0] - filled_first).mean() > 0.01  # refined: not a comparison of two filled seeds
     with pytest.raises(ShapeError, match="needs its seed"):
         predict(torch.zeros(1, 2, 3, 64, 160), torch.zeros(1, 2, 3, 64, 160), model=net)
     with pytest.raises(ModelSettingsError, match="not as guidance"):
