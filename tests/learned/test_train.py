@@ -18,13 +18,16 @@ from hybridstereo.synthetic import blinking_dot_pair
 HEIGHT, WIDTH, PERIOD_US = 48, 96, 10_000
 
 
-def _write_sequence(folder, seed, disparity_px):
+def _write_sequence(folder, seed, disparity_px, *, duration_us=60_000, label_us=PERIOD_US, meta=None):
+    """A 200 Hz dot pattern at one disparity, labelled every ``label_us``."""
     disparity = np.full((HEIGHT, WIDTH), disparity_px, dtype=np.float32)
-    left, right, gt = blinking_dot_pair(disparity, duration_us=60_000, f_mod_hz=200.0, dot_density=0.3, rng=seed)
+    left, right, gt = blinking_dot_pair(disparity, duration_us=duration_us, f_mod_hz=200.0, dot_density=0.3, rng=seed)
     with SequenceWriter(folder, width=WIDTH, height=HEIGHT) as w:
         w.append_events("left", left)
         w.append_events("right", right)
-        for t in range(PERIOD_US, 60_001, PERIOD_US):
+        if meta:
+            w.set_meta(meta)
+        for t in range(label_us, duration_us + 1, label_us):
             w.add_disparity(t, gt)
 
 
@@ -380,27 +383,16 @@ def test_seeded_network_trains_on_simulated_seeds_and_resumes_exactly(dataset, t
         tiny(model="activeeventnet_plus_seeded", representation="voxel_grid")
 
 
-def _write_projector_sequence(folder, seed, disparity_px):
-    """0.1 s of a 200 Hz dot pattern at one disparity, with the projector frequency in meta.json."""
-    disparity = np.full((HEIGHT, WIDTH), disparity_px, dtype=np.float32)
-    left, right, gt = blinking_dot_pair(disparity, duration_us=100_000, f_mod_hz=200.0, dot_density=0.3, rng=seed)
-    with SequenceWriter(folder, width=WIDTH, height=HEIGHT) as w:
-        w.append_events("left", left)
-        w.append_events("right", right)
-        w.set_meta({"projector_frequency_hz": 200.0})
-        for t in range(2 * PERIOD_US, 100_001, 2 * PERIOD_US):
-            w.add_disparity(t, gt)
-
-
 def test_seeded_network_trains_on_census_pattern_answers_precomputed_per_sample(tmp_path):
     from hybridstereo.learned._curriculum import CurriculumSettings
     from hybridstereo.learned._samples import StepBatches
     from hybridstereo.learned._seed_cache import CachedSeeds, precompute_seeds, seed_folder
 
     dataset = tmp_path / "data"
-    _write_projector_sequence(dataset / "train" / "seq_a", 1, 4.0)
-    _write_projector_sequence(dataset / "train" / "seq_b", 2, 6.0)
-    _write_projector_sequence(dataset / "val" / "seq_c", 3, 5.0)
+    for split, name, seed, disparity_px in (("train", "seq_a", 1, 4.0), ("train", "seq_b", 2, 6.0),
+                                            ("val", "seq_c", 3, 5.0)):  # 0.1 s, the projector frequency known
+        _write_sequence(dataset / split / name, seed, disparity_px, duration_us=100_000, label_us=2 * PERIOD_US,
+                        meta={"projector_frequency_hz": 200.0})
 
     settings = tiny(model="activeeventnet_plus_seeded", num_bins=2, curriculum=0.0, window_us=2 * PERIOD_US,
                     seed_method="census_pattern")
