@@ -57,7 +57,8 @@ def _methods(log) -> list:
     from .learned import MissingWeightsError
 
     methods = [make_method(name) for name in ("sgbm", "sgm_recon", "census", "census_pattern")]
-    for name in ("activeeventnet", "activeeventnet_plus", "activeeventnet_guided", "activeeventnet_plus_guided"):
+    for name in ("activeeventnet", "activeeventnet_plus", "activeeventnet_guided", "activeeventnet_plus_guided",
+                 "activeeventnet_plus_seeded"):
         try:
             methods.append(make_method(name))
         except MissingWeightsError as exc:

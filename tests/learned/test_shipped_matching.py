@@ -23,3 +23,32 @@ def test_shipped_network_matches_known_shifts(model):
     for row in rows:
         assert row["median_error"] <= BAR_PX[model], row
         assert row["moved"] > 1.0, row  # the answer depends on the right view
+
+
+def test_shipped_seeded_network_improves_on_its_census_pattern_seed():
+    """On a simulated indoor recording no training plan drew (seed 5), the shipped seeded network beats its
+    census_pattern seed nearest-filled dense, and stays as accurate as census_pattern on the pixels it answered."""
+    import numpy as np
+
+    from hybridstereo.learned import classical_hints, predict
+    from hybridstereo.metrics import fill_nearest
+    from hybridstereo.sim import SimulationSettings, simulate_sequence
+
+    assert shipped_weights_path("activeeventnet_plus_seeded").is_file(), "the repository ships the seeded network"
+    sim = simulate_sequence(SimulationSettings.from_preset("indoor", duration_s=0.6, seed=5))
+    times = [int(t) for t in sim.label_times_us[-2:]]
+    window = int(sim.label_times_us[1] - sim.label_times_us[0])
+    seed, confidence = classical_hints(sim.left, sim.right, times, window, method="census_pattern", max_disp=96,
+                                       f_mod=60.0)
+    refined = predict(sim.left, sim.right, model="activeeventnet_plus_seeded", times_us=times, window_us=window,
+                      hints=seed, hint_confidence=confidence)
+    for k, t in enumerate(times):
+        gt = sim.disparity[list(sim.label_times_us).index(t)]
+        valid = np.isfinite(gt) & (gt > 0) & (gt < 192)
+        answered = valid & np.isfinite(seed[k])
+        assert answered.mean() > 0.1  # the projector gives census_pattern something to answer
+        filled_epe = np.abs(fill_nearest(seed[k]) - gt)[valid].mean()
+        refined_epe = np.abs(refined[k] - gt)[valid].mean()
+        assert refined_epe < 0.9 * filled_epe, (t, refined_epe, filled_epe)
+        census_own = np.abs(seed[k] - gt)[answered].mean()
+        assert np.abs(refined[k] - gt)[answered].mean() < census_own + 0.05, (t, census_own)
