@@ -153,6 +153,7 @@ def test_predict_with_frames_picks_the_newest_frame_and_falls_back_without_one()
     frame_times = [10_000, 50_000, 85_000]
     labels = [40_000, 60_000, 80_000]
     kw = dict(model=net, times_us=labels, window_us=20_000)
+    predict(left, right, **dict(kw, model=twin))  # warm-up: a process's first pass may take other oneDNN kernels
     events_only = predict(left, right, **dict(kw, model=twin))
     assert np.array_equal(predict(left, right, **kw), events_only)  # no frames: the events-only output
     fused = predict(left, right, frames_left=fl, frames_right=fr, frame_times_us=frame_times, **kw)

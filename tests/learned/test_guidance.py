@@ -38,6 +38,9 @@ def test_hints_none_is_bit_identical(net, net_plus, device):
     net, net_plus = net.to(device), net_plus.to(device)
     left, right = (x.to(device) for x in small_pair())
     with torch.no_grad():
+        # the first forward pass of a process may run other oneDNN kernels than the later ones (measured on
+        # AMD EPYC, 1 thread: 1.9e-6 px apart), so warm up before asking for identical bits
+        net(left, right), net_plus(*(x.to(device) for x in small_pair(bins=2)))
         assert torch.equal(net(left, right), net(left, right, hints=None))
         plain = net(left, right, stages="all")
         for a, b in zip(plain, net(left, right, stages="all", hints=None, guidance=GuidanceSettings())):
