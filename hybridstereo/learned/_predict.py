@@ -89,24 +89,21 @@ def _one_bin_apart(inputs: torch.Tensor) -> bool:
 
 
 def _seeded_streamed(net, lx, rx, hx, cx, device):
-    """The seeded network over labels one bin apart: one features pass per new bin (as
-    :class:`~._streaming.StreamingActiveEventNetPlusSeeded`), the first label's T bins, then one bin a label.
+    """The seeded network over labels one bin apart through :class:`~._streaming.StreamingActiveEventNetPlusSeeded`:
+    the first label's older bins are cached, then one bin is pushed per label (one features pass each).
 
     Returns padded ``disparity``, ``confidence`` ``[N, H', W']`` and the rows of padding on top."""
-    from collections import deque
+    from ._streaming import StreamingActiveEventNetPlusSeeded
 
-    t = lx.shape[1]
-    cache = deque(maxlen=t)
+    pad = lambda x: pad_for_network(x.to(device), net.settings.num_disp)  # noqa: E731 — (padded, top)
+    stream = StreamingActiveEventNetPlusSeeded(net)
+    for k in range(lx.shape[1] - 1):
+        stream.add_bin(pad(lx[:1, k])[0], pad(rx[:1, k])[0])
     disparities, confidences = [], []
     for i in range(lx.shape[0]):
-        for k in (range(t) if i == 0 else [t - 1]):
-            pair = [pad_for_network(x[i:i + 1, k].to(device), net.settings.num_disp)[0] for x in (lx, rx)]
-            cache.append(net.encode_bin(*pair))
-        reference, top = pad_for_network(lx[i:i + 1, -1].to(device), net.settings.num_disp)
-        seed = _pad_hints(hx[i:i + 1].to(device), net.settings.num_disp)
+        (left, top), (right, _) = pad(lx[i:i + 1, -1]), pad(rx[i:i + 1, -1])
         confidence = None if cx is None else _pad_hints(cx[i:i + 1].to(device), net.settings.num_disp)
-        disp, conf = net.decode(torch.stack([f for f, _ in cache], 1), torch.stack([f for _, f in cache], 1),
-                                reference, seed, confidence)
+        disp, conf = stream.push(left, right, _pad_hints(hx[i:i + 1].to(device), net.settings.num_disp), confidence)
         disparities.append(disp)
         confidences.append(conf)
     return torch.cat(disparities), torch.cat(confidences), top
@@ -376,17 +373,16 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     disparities, confidences = [], []
     try:
         with torch.inference_mode(), autocast:
-            if seeded and _one_bin_apart(lx):
+            streamed = seeded and _one_bin_apart(lx)
+            if streamed:
                 disp, conf, top = _seeded_streamed(net, lx, rx, hx, cx, device)
                 disparities.append(disp[:, top:, :width].float().cpu())
                 confidences.append(conf[:, top:, :width].float().cpu())
-            for i in range(0, 0 if disparities else lx.shape[0], batch_size):
+            for i in ([] if streamed else range(0, lx.shape[0], batch_size)):
                 pair = []
                 for x in (lx[i:i + batch_size], rx[i:i + batch_size]):
                     padded, top = pad_for_network(x.to(device), net.settings.num_disp)
-                    if precision == "bf16" and padded.ndim == 4:
-                        padded = padded.contiguous(memory_format=torch.channels_last)
-                    pair.append(padded)
+                    pair.append(padded)  # the prepared feature extractors take it channels-last themselves
                 guide = {}
                 if seeded:
                     guide = {"seed": _pad_hints(hx[i:i + batch_size].to(device), net.settings.num_disp),

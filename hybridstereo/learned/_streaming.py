@@ -116,12 +116,8 @@ class StreamingActiveEventNetPlusSeeded:
         self._shape = None
 
     @torch.no_grad()
-    def push(self, left: torch.Tensor, right: torch.Tensor, seed: torch.Tensor, seed_confidence=None):
-        """Add one bin pair ``[B, C, H, W]`` and return ``(disparity, confidence)`` ``[B, H, W]`` for it.
-
-        ``seed`` / ``seed_confidence``: this bin's classical answer ``[B, H, W]`` (px, NaN = none) and its
-        confidence (None: 1 where there is a seed).
-        """
+    def add_bin(self, left: torch.Tensor, right: torch.Tensor, seed=None, seed_confidence=None) -> None:
+        """Cache the features of one bin pair ``[B, C, H, W]`` without answering (e.g. a window's older bins)."""
         for name, x in (("left", left), ("right", right)):
             if not isinstance(x, torch.Tensor) or x.ndim != 4:
                 raise ShapeError(f"{name}: expected a tensor [B, C, H, W], found "
@@ -133,6 +129,15 @@ class StreamingActiveEventNetPlusSeeded:
         self.model._check(left[:, None], right[:, None], seed, seed_confidence)
         self._cache.append(self.model.encode_bin(left, right))
         self._shape = tuple(left.shape)
+
+    @torch.no_grad()
+    def push(self, left: torch.Tensor, right: torch.Tensor, seed: torch.Tensor, seed_confidence=None):
+        """Add one bin pair ``[B, C, H, W]`` and return ``(disparity, confidence)`` ``[B, H, W]`` for it.
+
+        ``seed`` / ``seed_confidence``: this bin's classical answer ``[B, H, W]`` (px, NaN = none) and its
+        confidence (None: 1 where there is a seed).
+        """
+        self.add_bin(left, right, seed, seed_confidence)
         fl = torch.stack([f for f, _ in self._cache], dim=1)
         fr = torch.stack([f for _, f in self._cache], dim=1)
         return self.model.decode(fl, fr, left, seed, seed_confidence)

@@ -279,8 +279,8 @@ class TrainSettings:
     def from_json(cls, text: str) -> "TrainSettings":
         data = json.loads(text)
         data.setdefault("init", "default")  # runs saved before identity_init existed started from PyTorch's
-        data.setdefault("temporal_residual", False)  # and before the temporal skip existed, without it
-        data.setdefault("seed_method", "simulated")  # and before real seeds existed, on simulated ones
+        if data.get("model") != "activeeventnet":  # a temporal cell: before the skip existed, without it
+            data.setdefault("temporal_residual", False)
         for f in fields(cls):
             if isinstance(data.get(f.name), list):
                 data[f.name] = tuple(tuple(v) if isinstance(v, list) else v for v in data[f.name])
@@ -414,8 +414,6 @@ def _same_run(saved: TrainSettings, asked: TrainSettings) -> bool:
     """Settings of a checkpoint and of the resuming call agree (``precision="auto"`` matches any)."""
     if "auto" in (saved.precision, asked.precision):
         saved, asked = replace(saved, precision="auto"), replace(asked, precision="auto")
-    if saved.model == asked.model == "activeeventnet":  # no temporal cell: its skip setting does not apply
-        saved = replace(saved, temporal_residual=asked.temporal_residual)
     return saved == asked
 
 
