@@ -72,8 +72,8 @@ def register(subparsers):
                    help="activeeventnet_plus_seeded: seeds drawn from the ground truth (default) or this matcher's "
                         "answers, precomputed once per cached sample (curriculum scenes keep simulated seeds)")
     p.add_argument("--refine-width", type=positive_int, default=32,
-                   help="activeeventnet_plus_seeded: channels of its full-resolution refinement (default 32; 16 "
-                        "is about half the work per map)")
+                   help="activeeventnet_plus_seeded: channels of its full-resolution refinement (default 32; "
+                        "fewer is faster)")
     p.add_argument("--crop-schedule", type=_crop_schedule, default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")

@@ -19,9 +19,8 @@ def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
     and have its feature extractors (modules with a ``channels_last_input`` flag) turn their input to that layout.
 
     Weights alone are not enough: a contiguous input (every batch of bins flattened from ``[B, T, C, H, W]``)
-    keeps oneDNN converting layouts at each layer. Measured on 2 AMD EPYC (Zen 5) threads, fp32, 352×272:
-    ActiveEventNet 458 ms contiguous, 458 ms with channels-last weights only, 294 ms with the input too;
-    ActiveEventNet+ (T = 3) 1955, 1701, 918 ms.
+    keeps oneDNN converting layouts at each layer (``benchmarks/learned.py`` times the contiguous and the
+    channels-last fused network side by side).
     """
     for p in model.parameters():
         if p.ndim == 4:
