@@ -9,7 +9,9 @@ One simulated ``indoor`` recording (346×260, projector at 60 Hz, 1 s, seed 0); 
 rounds (median ms): census_pattern alone (``classical_hints`` at the known 60 Hz), the network alone on
 that seed (``predict`` with ``hints=``), and ``predict`` on the event streams computing its own seed
 with ``f_mod=60`` (the target: ≤ 150 ms on 2 AVX2 cores) and with the frequency estimated per call; and
-all labels in one call, where the network streams (one features pass per new bin). Also ActiveEventNet on the same call pattern, as the peer. Weights: ``--weights``,
+all labels in one call, where the network streams (one features pass per new bin). The network rows run
+once in torch and once in ONNX Runtime, and once with ``runtime="auto"`` (its choice, measured and recorded
+in the warm-up). Also ActiveEventNet on the same call pattern, as the peer. Weights: ``--weights``,
 else the shipped file, else a random network (the work does not depend on the weights).
 """
 
@@ -55,24 +57,30 @@ def main(argv=None):
         return classical_hints(sim.left, sim.right, t, window, method="census_pattern", max_disp=96, f_mod=60.0)
 
     seeds = {t: census(t) for t in times}
+    def seeded_call(runtime, **kw):
+        return lambda t: predict(sim.left, sim.right, model=seeded, times_us=t, window_us=window, runtime=runtime, **kw)
+
     rows = {
         "census_pattern seed (classical_hints)": lambda t: census(t),
-        "seeded network on that seed": lambda t: predict(sim.left, sim.right, model=seeded, times_us=t,
-                                                         window_us=window, hints=seeds[t][0],
-                                                         hint_confidence=seeds[t][1]),
-        "seeded predict, seed included": lambda t: predict(sim.left, sim.right, model=seeded, times_us=t,
-                                                           window_us=window, f_mod=60.0),
-        "seeded predict, f_mod estimated per call": lambda t: predict(sim.left, sim.right, model=seeded,
-                                                                      times_us=t, window_us=window),
-        "ActiveEventNet predict (peer)": lambda t: predict(sim.left, sim.right, model=plain, times_us=t,
-                                                           window_us=window),
+        "seeded network on that seed, torch": lambda t: seeded_call("torch", hints=seeds[t][0],
+                                                                    hint_confidence=seeds[t][1])(t),
+        "seeded network on that seed, onnxruntime": lambda t: seeded_call("onnxruntime", hints=seeds[t][0],
+                                                                          hint_confidence=seeds[t][1])(t),
+        "seeded predict, seed included, torch": seeded_call("torch", f_mod=60.0),
+        "seeded predict, seed included, onnxruntime": seeded_call("onnxruntime", f_mod=60.0),
+        "seeded predict, seed included, auto": seeded_call("auto", f_mod=60.0),
+        "seeded predict, f_mod estimated per call": seeded_call("auto"),
+        "ActiveEventNet predict (peer), torch": lambda t: predict(sim.left, sim.right, model=plain, times_us=t,
+                                                                  window_us=window, runtime="torch"),
+        "ActiveEventNet predict (peer), onnxruntime": lambda t: predict(sim.left, sim.right, model=plain, times_us=t,
+                                                                        window_us=window, runtime="onnxruntime"),
     }
-    for fn in rows.values():  # warm-up: Numba compilation, oneDNN primitive caches
+    for fn in rows.values():  # warm-up: Numba compilation, oneDNN primitive caches, ONNX export, auto's choice
         fn(times[0])
     one_call = []  # all labels in one call: they are one bin apart, so the network streams its features
     for _ in range(args.rounds):
         t0 = time.perf_counter()
-        predict(sim.left, sim.right, model=seeded, times_us=times, window_us=window, f_mod=60.0)
+        predict(sim.left, sim.right, model=seeded, times_us=times, window_us=window, f_mod=60.0, runtime="torch")
         one_call.append((time.perf_counter() - t0) * 1e3 / len(times))
     timings = {name: [] for name in rows}
     for _ in range(args.rounds):
@@ -81,12 +89,12 @@ def main(argv=None):
                 t0 = time.perf_counter()
                 fn(t)
                 timings[name].append((time.perf_counter() - t0) * 1e3)
-    reference = statistics.median(timings["seeded predict, seed included"])
+    reference = statistics.median(timings["seeded predict, seed included, torch"])
     print(f"medians over {args.rounds} rounds x {len(times)} labels, one map per call")
-    timings[f"seeded predict, {len(times)} labels in one call (per map)"] = one_call
+    timings[f"seeded predict, {len(times)} labels in one call (per map, streaming, torch)"] = one_call
     for name, values in timings.items():
         ms = statistics.median(values)
-        print(f"  {name:<40s} {ms:8.1f} ms   {ms / reference:5.2f}x seeded predict")
+        print(f"  {name:<58s} {ms:8.1f} ms   {ms / reference:5.2f}x seeded predict (torch)")
 
 
 if __name__ == "__main__":

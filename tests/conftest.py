@@ -1,10 +1,16 @@
 """Shared fixtures: a DAVIS346-sized synthetic stereo pair with known disparity."""
 
+import os
+
 import numpy as np
 import pytest
 
 from hybridstereo import cpu_info
 from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
+
+# predict's default runtime, "auto", exports and times every new network on its first call (seconds each):
+# the suite runs torch unless told otherwise; tests/learned/test_runtime.py covers "auto" and ONNX Runtime.
+os.environ.setdefault("HYBRIDSTEREO_RUNTIME", "torch")
 
 #: Marks a test that runs bf16 convolutions: skipped (with the reason) only where the CPU cannot,
 #: or where HYBRIDSTEREO_NO_BF16=1 asks to exercise the no-bf16 path.

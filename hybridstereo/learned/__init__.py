@@ -6,6 +6,7 @@ event streams or arrays and returns float32 NumPy. Weights are safetensors files
 (:func:`save_weights`, :func:`load_weights`). Both accept classical disparity hints that modulate
 the cost volume (guided stereo: :class:`GuidanceSettings`, :func:`classical_hints`).
 :class:`ActiveEventNetPlusFusion` adds APS frames (events + frames, the paper's extension).
+:func:`predict` runs each network in torch or ONNX Runtime, whichever is faster here (``runtime="auto"``).
 """
 
 from ._cost_volume import COST_VOLUMES, CostVolume
@@ -18,7 +19,7 @@ from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._inference import fold_batchnorm, fuse_activations, prepare_for_inference, to_channels_last
 from ._matching import SHIFTS_PX, matching_check
 from ._predict import check_device, load_network, pad_for_network, predict
-from ._seeded import ActiveEventNetPlusSeeded
+from ._seeded import ActiveEventNetPlusSeeded, fill_seed
 from ._settings import ActiveEventNetPlusSeededSettings, ActiveEventNetPlusSettings, ActiveEventNetSettings
 from ._streaming import StreamingActiveEventNetPlus, StreamingActiveEventNetPlusSeeded
 from ._weights import load_weights, save_weights, shipped_weights_path
@@ -27,5 +28,5 @@ __all__ = [
     "COST_VOLUMES", "MODALITIES", "SHIFTS_PX", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusFusion",
     "ActiveEventNetPlusFusionSettings", "ActiveEventNetPlusSeeded", "ActiveEventNetPlusSeededSettings", "ActiveEventNetPlusSettings", "ActiveEventNetSettings", "CostFusion",
     "CostVolume", "GuidanceSettings", "MissingFramesError", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "StreamingActiveEventNetPlusSeeded", "WeightsError",
-    "check_device", "classical_hints", "export_onnx", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_network", "load_weights", "matching_check", "modulate_cost", "pad_for_network", "pool_hints", "predict", "prepare_for_inference", "save_weights", "shipped_weights_path", "to_channels_last",
+    "check_device", "classical_hints", "export_onnx", "fill_seed", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_network", "load_weights", "matching_check", "modulate_cost", "pad_for_network", "pool_hints", "predict", "prepare_for_inference", "save_weights", "shipped_weights_path", "to_channels_last",
 ]

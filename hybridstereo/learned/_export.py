@@ -1,8 +1,10 @@
-"""ONNX export of ActiveEventNet / ActiveEventNet+ (opset 17, static input size).
+"""ONNX export of ActiveEventNet / ActiveEventNet+ / the classical-seeded network (opset 17, static input size).
 
 The exported graph uses only ops ONNX Runtime implements on CPU: the batched cost volume (2-D
 convolutions, padding, stacking), 4-D bilinear resize plus a matrix product for the trilinear
-upsampling of the cost volume (no 5-D resize, no ``grid_sample``), softmax and a weighted sum.
+upsampling of the cost volume (no 5-D resize), softmax and a weighted sum; the seeded network's band
+adds a 4-D ``GridSample``. Its hole filling (SciPy's distance transform) stays outside the graph: the
+filled seed and the distance to it are inputs (:func:`~hybridstereo.learned.fill_seed`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,13 @@ from torch import nn
 from .._errors import ShapeError
 from ._errors import ModelSettingsError
 from ._models import ActiveEventNet, ActiveEventNetPlus, _check_pair
+from ._seeded import ActiveEventNetPlusSeeded
+
+#: Graph inputs and outputs per network class.
+GRAPH_INPUTS = {ActiveEventNet: ("left", "right"), ActiveEventNetPlus: ("left", "right"),
+                ActiveEventNetPlusSeeded: ("left", "right", "seed", "seed_confidence", "filled", "distance")}
+GRAPH_OUTPUTS = {ActiveEventNet: ("disparity", "confidence"), ActiveEventNetPlus: ("disparity",),
+                 ActiveEventNetPlusSeeded: ("disparity", "confidence")}
 
 
 class _LastStage(nn.Module):
@@ -26,12 +35,16 @@ class _LastStage(nn.Module):
         super().__init__()
         self.net = net
 
-    def forward(self, left, right):
+    def forward(self, left, right, *seed_inputs):
         net = self.net
         size = left.shape[-2:]
         if isinstance(net, ActiveEventNet):
-            return net.heads.stage(3, net._last_costs(left, right)[0], size)[0]
+            return net.heads.stage(3, net._last_costs(left, right)[0], size)
         b, t = left.shape[:2]
+        if isinstance(net, ActiveEventNetPlusSeeded):
+            seed, seed_confidence, filled, distance = seed_inputs
+            fl, fr = net.features(torch.cat((left.flatten(0, 1), right.flatten(0, 1)))).unflatten(0, (2 * b, t)).chunk(2)
+            return net.decode(fl, fr, left[:, -1], seed, seed_confidence, fill=(filled, distance))
         _, hg1 = net.encode_bins(left.flatten(0, 1), right.flatten(0, 1))
         return net.decode(hg1.unflatten(0, (b, t)), size)
 
@@ -42,7 +55,7 @@ def export_onnx(model: nn.Module, path, *, height: int = 272, width: int = 352, 
 
     Parameters
     ----------
-    model : ActiveEventNet or ActiveEventNetPlus
+    model : ActiveEventNet, ActiveEventNetPlus or ActiveEventNetPlusSeeded
         Exported in eval mode with the batched cost volume (a ``reference_loop`` model is exported
         with the same weights through the batched form, which computes the same thing).
     path : str or Path
@@ -55,21 +68,31 @@ def export_onnx(model: nn.Module, path, *, height: int = 272, width: int = 352, 
     -------
     path : Path
         Inputs ``left``, ``right`` (``[batch, C, H, W]``, or ``[batch, T, C, H, W]`` with
-        T = ``num_bins``), output ``disparity`` ``[batch, H, W]`` float32.
+        T = ``num_bins``); the seeded network also takes ``seed``, ``seed_confidence`` (0 where there
+        is no seed), ``filled`` and ``distance`` (:func:`fill_seed`), all ``[batch, H, W]``. Outputs
+        ``disparity`` ``[batch, H, W]`` float32 (px), and ``confidence`` (same shape) for ActiveEventNet
+        (the peak probability) and the seeded network.
     """
-    if not isinstance(model, (ActiveEventNet, ActiveEventNetPlus)):
-        raise ModelSettingsError(f"model must be an ActiveEventNet or ActiveEventNetPlus, got {type(model).__name__}")
+    kind = next((k for k in GRAPH_INPUTS if type(model) is k), None)
+    if kind is None:
+        raise ModelSettingsError("model must be an ActiveEventNet, ActiveEventNetPlus or ActiveEventNetPlusSeeded, "
+                                 f"got {type(model).__name__}")
     s = model.settings
-    if s.reference_loop:
+    if getattr(s, "reference_loop", False):
         batched = type(model)(replace(s, reference_loop=False))
         batched.load_state_dict(model.state_dict())
         model = batched
     shape = (batch, s.in_channels, height, width)
-    if isinstance(model, ActiveEventNetPlus):
+    if kind is not ActiveEventNet:
         shape = (batch, s.num_bins, s.in_channels, height, width)
     example = (torch.zeros(shape), torch.zeros(shape))
     try:
-        _check_pair(*example, s, temporal=isinstance(model, ActiveEventNetPlus))
+        if kind is ActiveEventNetPlusSeeded:
+            maps = torch.zeros((batch, height, width))
+            model._check(*example, maps, maps)
+            example += (maps, maps, maps, maps)
+        else:
+            _check_pair(*example, s, temporal=kind is ActiveEventNetPlus)
     except ShapeError as exc:
         raise ShapeError(f"height/width: {exc}") from exc
     was_training = model.training
@@ -81,8 +104,10 @@ def export_onnx(model: nn.Module, path, *, height: int = 272, width: int = 352, 
             # The TorchScript exporter (the dynamo one needs onnxscript, not a dependency) and its helpers
             # announce their own deprecation; scoped to this call, and the graph is checked by the parity test.
             warnings.filterwarnings("ignore", category=DeprecationWarning)
+            # shapes read as Python numbers are traced as constants: intended, the graph's size is static
+            warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
             torch.onnx.export(wrapper, example, str(path), dynamo=False, opset_version=opset,
-                              input_names=["left", "right"], output_names=["disparity"])
+                              input_names=list(GRAPH_INPUTS[kind]), output_names=list(GRAPH_OUTPUTS[kind]))
     finally:
         model.train(was_training)
     return path

@@ -16,6 +16,7 @@ from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import ActiveEventNetPlusFusion, frames_to_tensor
 from ._guidance import check_guidance
 from ._inference import prepare_for_inference
+from ._runtime import RUNTIMES, choose_runtime, default_runtime, ineligible, onnx_network
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._seeded import ActiveEventNetPlusSeeded
 from ._weights import MODELS, load_weights, shipped_weights_path
@@ -142,6 +143,15 @@ def _stream_inputs(left, right, net, times_us, window_us):
             for im in images], batched
 
 
+def _torch_forward(net, pair, guide):
+    """One batch through the torch network: ``(disparity, confidence or None)`` ``[B, H', W']``."""
+    if isinstance(net, ActiveEventNet):
+        return net.disparity_and_confidence(*pair, **guide)
+    if isinstance(net, ActiveEventNetPlusSeeded):
+        return net(*pair, **guide)
+    return net(*pair, **guide), None
+
+
 def _tensor_inputs(left, right, net):
     rank = 4 if isinstance(net, ActiveEventNet) else 5
     layout = "[B, C, H, W] or [C, H, W]" if rank == 4 else "[B, T, C, H, W] or [T, C, H, W]"
@@ -254,7 +264,8 @@ def _pad_hints(x, num_disp):
 def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "auto", device=None,
             times_us=None, window_us: int | None = None, max_disp: int | None = None,
             return_confidence: bool = False, batch_size: int = 4, hints=None, hint_confidence=None,
-            guidance=None, frames_left=None, frames_right=None, frame_times_us=None, f_mod=None):
+            guidance=None, frames_left=None, frames_right=None, frame_times_us=None, f_mod=None,
+            runtime: str | None = None):
     """Disparity of the left view with ActiveEventNet, ActiveEventNet+ or its events + frames fusion.
 
     Parameters
@@ -312,6 +323,13 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         Projector frequency (Hz) for the seeded network's own census_pattern seed; None estimates it
         from the events of each call (measured: +165 ms per one-label call at 346×260, AMD EPYC, so a
         live caller should pass it).
+    runtime : {"auto", "torch", "onnxruntime"}, optional
+        What runs the network. ``"auto"``: the faster of torch and ONNX Runtime for this network, input
+        size, thread count and CPU, measured on the first such call and recorded in the cache folder
+        (the first call also exports the graph: seconds; :mod:`hybridstereo.learned._runtime`); torch
+        where ONNX Runtime cannot run the call (hints, guidance, frames, bf16, a GPU) and for the seeded
+        network streaming over labels one bin apart. ``"onnxruntime"`` raises
+        :class:`ModelSettingsError` where it cannot run. None: ``$HYBRIDSTEREO_RUNTIME``, else ``"auto"``.
 
     Returns
     -------
@@ -344,6 +362,9 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         raise ModelSettingsError("f_mod: only the seeded network computes a census_pattern seed (pass hints otherwise)")
     if seeded and guidance is not None:
         raise ModelSettingsError("guidance: the seeded network takes its hints as a seed, not as guidance")
+    runtime = default_runtime() if runtime is None else runtime
+    if runtime not in RUNTIMES:
+        raise ModelSettingsError(f"runtime must be one of {RUNTIMES}, got {runtime!r}")
     if isinstance(left, EventStream):
         (lx, rx), batched = _stream_inputs(left, right, net, times_us, window_us)
     else:
@@ -366,6 +387,14 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
                        times_us if isinstance(left, EventStream) else None, lx.shape[0], lx.shape[-2:])
     device = torch.device(device)
     height, width = lx.shape[-2:]
+    streamed = seeded and _one_bin_apart(lx)
+    if runtime != "torch":
+        why = ineligible(net, device=device, precision=precision,
+                         extras=fx is not None or (not seeded and (hx is not None or guidance is not None)))
+        if why is not None and runtime == "onnxruntime":
+            raise ModelSettingsError(f"runtime='onnxruntime': {why}")
+        runtime = "torch" if why is not None or (runtime == "auto" and streamed) else runtime
+    streamed = streamed and runtime == "torch"
     was_training = net.training
     net.eval().to(device)
     autocast = (torch.autocast(device.type, dtype=torch.bfloat16) if precision == "bf16"
@@ -373,7 +402,6 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     disparities, confidences = [], []
     try:
         with torch.inference_mode(), autocast:
-            streamed = seeded and _one_bin_apart(lx)
             if streamed:
                 disp, conf, top = _seeded_streamed(net, lx, rx, hx, cx, device)
                 disparities.append(disp[:, top:, :width].float().cpu())
@@ -401,14 +429,16 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
                                       if precision == "bf16" else padded)
                     guide.update(frames_left=frames[0], frames_right=frames[1],
                                  frame_age_us=fx[2][i:i + batch_size].to(device))
-                if isinstance(net, ActiveEventNet):
-                    disp, conf = net.disparity_and_confidence(*pair, **guide)
+                if runtime != "torch":
+                    onnx_net = onnx_network(net, *pair[0].shape[-2:])
+                    if runtime == "auto":
+                        one_pair = [x[:1] for x in pair]  # the choice is timed on one map
+                        one_guide = {k: None if v is None else v[:1] for k, v in guide.items()}
+                        runtime = choose_runtime(net, lambda: _torch_forward(net, one_pair, one_guide),
+                                                 lambda: onnx_net(*one_pair, **one_guide), *pair[0].shape[-2:])
+                disp, conf = (_torch_forward(net, pair, guide) if runtime == "torch" else onnx_net(*pair, **guide))
+                if conf is not None:
                     confidences.append(conf[:, top:, :width].float().cpu())
-                elif seeded:
-                    disp, conf = net(*pair, **guide)
-                    confidences.append(conf[:, top:, :width].float().cpu())
-                else:
-                    disp = net(*pair, **guide)
                 disparities.append(disp[:, top:, :width].float().cpu())
     finally:
         net.train(was_training)

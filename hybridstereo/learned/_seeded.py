@@ -227,11 +227,12 @@ class ActiveEventNetPlusSeeded(nn.Module):
         return feats.chunk(2)
 
     def decode(self, fl: torch.Tensor, fr: torch.Tensor, reference: torch.Tensor, seed: torch.Tensor,
-               seed_confidence=None, *, stages: str = "last"):
+               seed_confidence=None, *, stages: str = "last", fill=None):
         """Everything after the features: disparity and confidence ``[B, H, W]`` (see :meth:`forward`).
 
         ``fl``, ``fr``: per-bin features ``[B, T, 32, h, w]``, oldest first (:meth:`encode_bin`); ``reference``:
-        the newest bin's left input ``[B, C, H, W]``; ``seed``, ``seed_confidence``: ``[B, H, W]``.
+        the newest bin's left input ``[B, C, H, W]``; ``seed``, ``seed_confidence``: ``[B, H, W]``;
+        ``fill``: ``fill_seed(seed)`` when the caller has it (the ONNX graph takes it as inputs), else computed.
         """
         s = self.settings
         b, t = fl.shape[:2]
@@ -239,7 +240,7 @@ class ActiveEventNetPlusSeeded(nn.Module):
         valid = torch.isfinite(seed)
         conf = (valid.float() if seed_confidence is None else
                 torch.where(valid, torch.nan_to_num(seed_confidence.float(), nan=0.0).clamp(0, 1), 0.0))
-        filled, distance = fill_seed(seed)
+        filled, distance = fill_seed(seed) if fill is None else fill
         h, w = fl.shape[-2:]
         scale = s.max_disp / s.num_disp
         coarse_q = soft_argmin(self.coarse(fl[:, -1], fr[:, -1]) * self.coarse_scale)[0] * scale + (scale - 1) / 2

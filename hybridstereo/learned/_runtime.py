@@ -1,0 +1,207 @@
+"""Which runtime runs a network's forward pass in :func:`predict`: PyTorch or ONNX Runtime, the faster one.
+
+``runtime="auto"`` (the default) measures both once per machine and network and keeps the faster:
+the first eligible call exports the network to ONNX for its padded input size (:func:`export_onnx`,
+seconds), times one map through each runtime (one warm-up, then three interleaved passes, medians) and
+records the choice. Exported graphs and choices live in the cache folder (``$HYBRIDSTEREO_CACHE_DIR``,
+else ``$XDG_CACHE_HOME/hybridstereo``, else ``~/.cache/hybridstereo``), keyed by the weights' SHA-256,
+the input size, the thread count, the CPU (:func:`hybridstereo.cpu_info`) and both libraries' versions,
+so later processes reuse them. ``$HYBRIDSTEREO_RUNTIME`` sets the default of ``predict(runtime=)``.
+
+ONNX Runtime runs fp32 on the CPU, one map per pass, with as many threads as torch; it is eligible for
+ActiveEventNet, ActiveEventNet+ and the seeded network without hints (the seeded network's seed is its
+input), frames or guidance. ``auto`` uses torch elsewhere, and for the seeded network over labels one bin
+apart, which streams (one features pass per new bin). An explicit ``runtime="onnxruntime"`` that cannot be
+honoured raises :class:`ModelSettingsError` naming why.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import statistics
+import tempfile
+import time
+import weakref
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .._atomic import atomic_output
+from .._cpu import cpu_info
+from ._errors import ModelSettingsError
+from ._export import GRAPH_INPUTS, GRAPH_OUTPUTS, export_onnx
+
+RUNTIMES = ("auto", "torch", "onnxruntime")
+_CHOICES = "runtime_choices.json"
+_log = logging.getLogger("hybridstereo.runtime")
+_digests: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → SHA-256 of its weights
+_sessions: dict = {}  # graph key → OnnxNetwork, this process
+
+
+def default_runtime() -> str:
+    """``$HYBRIDSTEREO_RUNTIME`` if set (checked), else ``"auto"``."""
+    value = os.environ.get("HYBRIDSTEREO_RUNTIME", "auto")
+    if value not in RUNTIMES:
+        raise ModelSettingsError(f"$HYBRIDSTEREO_RUNTIME must be one of {RUNTIMES}, got {value!r}")
+    return value
+
+
+def cache_dir() -> Path:
+    """The folder of exported graphs and runtime choices (see the module docstring)."""
+    if os.environ.get("HYBRIDSTEREO_CACHE_DIR"):
+        return Path(os.environ["HYBRIDSTEREO_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "hybridstereo"
+
+
+def onnxruntime_available() -> bool:
+    try:
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def ineligible(net, *, device, precision: str, extras: bool) -> str | None:
+    """Why ONNX Runtime cannot run this call (None: it can). ``extras``: hints, guidance or frames given."""
+    if type(net) not in GRAPH_INPUTS:
+        return f"{type(net).__name__} has no ONNX graph (ActiveEventNet, ActiveEventNet+ and the seeded network do)"
+    if torch.device(device).type != "cpu":
+        return f"ONNX Runtime runs on the CPU here, not on {device!r}"
+    if precision != "fp32":
+        return f"ONNX Runtime runs fp32, precision {precision!r} was asked for"
+    if extras:
+        return "hints, guidance and frames run in torch only (the seeded network's seed is its own input)"
+    if not onnxruntime_available():
+        return "onnxruntime is not installed (pip install 'hybridstereo[export]')"
+    return None
+
+
+def _weights_digest(net) -> str:
+    if net not in _digests:
+        h = hashlib.sha256(f"{type(net).__name__} {net.settings!r}".encode())
+        for name, tensor in sorted(net.state_dict().items()):
+            h.update(name.encode())
+            h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+        _digests[net] = h.hexdigest()[:20]
+    return _digests[net]
+
+
+def graph_key(net, height: int, width: int) -> str:
+    """Names one exported graph: the network's weights and settings, the padded input size, torch's version."""
+    return f"{type(net).__name__}-{_weights_digest(net)}-{height}x{width}-torch{torch.__version__}"
+
+
+class OnnxNetwork:
+    """One network exported for one padded input size, run by ONNX Runtime (fp32, one map per pass).
+
+    ``__call__(left, right, seed=None, seed_confidence=None)`` takes the tensors the torch network takes
+    (``[B, C, H, W]`` or ``[B, T, C, H, W]``; the seeded network's ``seed`` / ``seed_confidence`` ``[B, H, W]``)
+    and returns ``(disparity, confidence)`` ``[B, H, W]`` float32 tensors (confidence None for ActiveEventNet+).
+    """
+
+    def __init__(self, net, height: int, width: int, threads: int):
+        import onnxruntime as ort
+
+        self.kind = type(net)
+        folder = cache_dir() / "onnx"
+        path = folder / f"{graph_key(net, height, width)}.onnx"
+        if not path.is_file():
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+                with atomic_output(path, overwrite=True, suffix=".onnx") as tmp:
+                    export_onnx(net, tmp, height=height, width=width)
+            except OSError:  # a read-only cache: export for this process only
+                self._tmp = tempfile.TemporaryDirectory()
+                path = export_onnx(net, Path(self._tmp.name) / path.name, height=height, width=width)
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+    def __call__(self, left, right, seed=None, seed_confidence=None):
+        names = GRAPH_INPUTS[self.kind]
+        disparities, confidences = [], []
+        for i in range(left.shape[0]):
+            feed = [left[i:i + 1], right[i:i + 1]]
+            if seed is not None:
+                from ._seeded import fill_seed
+
+                s = seed[i:i + 1].float()
+                valid = torch.isfinite(s)
+                c = valid.float() if seed_confidence is None else seed_confidence[i:i + 1].float()
+                feed += [s, c, *fill_seed(s)]
+            outputs = self.session.run(None, {n: x.detach().cpu().float().contiguous().numpy()
+                                              for n, x in zip(names, feed)})
+            disparities.append(outputs[0])
+            if len(outputs) > 1:
+                confidences.append(outputs[1])
+        disparity = torch.from_numpy(np.concatenate(disparities))
+        return disparity, (torch.from_numpy(np.concatenate(confidences)) if confidences else None)
+
+
+def onnx_network(net, height: int, width: int) -> OnnxNetwork:
+    """The ONNX Runtime form of ``net`` for padded inputs of ``height × width`` (exported once, cached)."""
+    threads = torch.get_num_threads()
+    key = (graph_key(net, height, width), threads)
+    if key not in _sessions:
+        _sessions[key] = OnnxNetwork(net, height, width, threads)
+    return _sessions[key]
+
+
+def _choice_key(net, height: int, width: int) -> str:
+    import onnxruntime as ort
+
+    return (f"{graph_key(net, height, width)} | {torch.get_num_threads()} threads | onnxruntime {ort.__version__} | "
+            f"{cpu_info().describe()}")
+
+
+def _read_choices(path: Path) -> dict:
+    try:
+        choices = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return choices if isinstance(choices, dict) else {}
+
+
+def choose_runtime(net, torch_pass, onnx_pass, height: int, width: int) -> str:
+    """``"torch"`` or ``"onnxruntime"``, whichever ran one map faster here (measured once, then recorded).
+
+    ``torch_pass`` / ``onnx_pass``: callables running one map through each runtime.
+    """
+    path = cache_dir() / _CHOICES
+    key = _choice_key(net, height, width)
+    known = _read_choices(path).get(key)
+    if isinstance(known, dict) and known.get("runtime") in ("torch", "onnxruntime"):
+        return known["runtime"]
+    passes = {"torch": torch_pass, "onnxruntime": onnx_pass}
+    times = {name: [] for name in passes}
+    for fn in passes.values():  # warm-up: oneDNN primitives, ORT's first-run allocations
+        fn()
+    for _ in range(3):
+        for name, fn in passes.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    ms = {name: 1e3 * statistics.median(t) for name, t in times.items()}
+    runtime = min(ms, key=ms.get)
+    _log.info("runtime auto: %s %dx%d: torch %.0f ms, onnxruntime %.0f ms per map -> %s (recorded in %s)",
+              type(net).__name__, width, height, ms["torch"], ms["onnxruntime"], runtime, path)
+    choices = _read_choices(path)
+    choices[key] = {"runtime": runtime, "torch_ms": round(ms["torch"], 1),
+                    "onnxruntime_ms": round(ms["onnxruntime"], 1), "measured": time.strftime("%Y-%m-%d")}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_output(path, overwrite=True) as tmp:
+            Path(tmp).write_text(json.dumps(choices, indent=1, sort_keys=True))
+    except OSError:  # a read-only cache: the choice holds for this process only
+        _log.warning("runtime auto: cannot record the choice in %s", path)
+    return runtime
+
+
+__all__ = ["RUNTIMES", "OnnxNetwork", "cache_dir", "choose_runtime", "default_runtime", "ineligible",
+           "onnx_network", "onnxruntime_available"]
