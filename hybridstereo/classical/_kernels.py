@@ -1163,15 +1163,69 @@ def leaky_integrate_kernel(x, y, t, p, log_state, t_state, log_frame, alpha_per_
 
 
 # ----------------------------------------------------------------------------- demodulation
-@nb.njit(cache=True, fastmath=True)
+@nb.njit(cache=True)
+def edge_phase_histogram(t_us, p, period_us, phase, bins):
+    """Counts ``[bins]`` of each event's phase relative to its edge, θ = 2π·(t mod T)/T − phase − π·(1 − p), mod 2π.
+
+    ON events are compared with the rising edge (0), OFF events with the falling one (π); the same
+    float64 operations, in the same order, as the NumPy form in ``_pattern._edge_phase``.
+    """
+    two_pi = 2.0 * np.pi
+    counts = np.zeros(bins)
+    per_bin = bins / two_pi
+    for i in range(t_us.shape[0]):
+        theta = two_pi * ((np.float64(t_us[i]) % period_us) / period_us) - phase - np.pi * (1.0 - np.float64(p[i]))
+        theta = theta % two_pi
+        counts[min(np.int64(theta * per_bin), bins - 1)] += 1.0
+    return counts
+
+
+_LOCK_IN_BLOCK_US = 1024  # µs per block of lock_in_kernel's two-level phase table
+
+
+@nb.njit(cache=True)
 def lock_in_kernel(t_us, p, period_us):
-    """``Σ s_k·cos θ_k`` and ``Σ s_k·sin θ_k`` with θ = 2π·(t mod T)/T and s = ±1 (ON/OFF)."""
+    """``Σ s_k·cos θ_k`` and ``Σ s_k·sin θ_k`` with θ = 2π·(t mod T)/T and s = ±1 (ON/OFF).
+
+    Exact without a cosine per event: with t = t_min + 1024·b + r, e^{iθ} = e^{iω(t_min + 1024·b)}·e^{iωr}.
+    Each event adds its table entry e^{iωr} (r < 1024 µs) to its block b; the blocks are then rotated
+    by their own phase and summed (float64 throughout: 1e-12 relative to the per-event cosines).
+    """
+    n = t_us.shape[0]
+    if n == 0:
+        return 0.0, 0.0
+    scale = 2.0 * np.pi / period_us
+    t_min = t_us[0]
+    t_max = t_us[0]
+    for i in range(n):
+        t_min = min(t_min, t_us[i])
+        t_max = max(t_max, t_us[i])
+    block = _LOCK_IN_BLOCK_US
+    cos_r = np.empty(block)
+    sin_r = np.empty(block)
+    for r in range(block):
+        theta = (np.float64(r) % period_us) * scale
+        cos_r[r] = np.cos(theta)
+        sin_r[r] = np.sin(theta)
+    blocks = (t_max - t_min) // block + 1
+    re_b = np.zeros(blocks)
+    im_b = np.zeros(blocks)
+    for i in range(n):
+        dt = t_us[i] - t_min
+        b = dt // block
+        r = dt - b * block
+        if p[i]:
+            re_b[b] += cos_r[r]
+            im_b[b] += sin_r[r]
+        else:
+            re_b[b] -= cos_r[r]
+            im_b[b] -= sin_r[r]
     re = 0.0
     im = 0.0
-    scale = 2.0 * np.pi / period_us
-    for i in range(t_us.shape[0]):
-        theta = (np.float64(t_us[i]) % period_us) * scale
-        s = 1.0 if p[i] else -1.0
-        re += s * np.cos(theta)
-        im += s * np.sin(theta)
+    for b in range(blocks):
+        start = t_min + b * block
+        theta = (np.float64(start) % period_us) * scale
+        c, s = np.cos(theta), np.sin(theta)
+        re += re_b[b] * c - im_b[b] * s
+        im += re_b[b] * s + im_b[b] * c
     return re, im

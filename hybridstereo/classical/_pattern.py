@@ -218,9 +218,8 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
     floor = check_float("min_score", min_score, minimum=0.0)
     if len(events) == 0:
         return DEFAULT_SHARPNESS
-    theta = np.mod(_edge_phase(events, f, check_float("phase", phase, minimum=-1e9)), TWO_PI)
-    counts = np.bincount(np.minimum((theta * (_PHASE_BINS / TWO_PI)).astype(np.int64), _PHASE_BINS - 1),
-                         minlength=_PHASE_BINS).astype(np.float64)
+    counts = K.edge_phase_histogram(events.t, events.p, 1e6 / f, check_float("phase", phase, minimum=-1e9),
+                                    _PHASE_BINS)
     centres = (np.arange(_PHASE_BINS) + 0.5) * (TWO_PI / _PHASE_BINS)
     scores = []
     for k in grid:
