@@ -6,7 +6,9 @@ import pytest
 from hybridstereo import EventFormatError, EventStream
 from hybridstereo.classical import (ClassicalError, choose_sharpness, clock_offset_us, estimate_modulation, lock_in,
                                     pattern_evidence, pattern_image, pattern_sgm)
+from hybridstereo.classical import _kernels as K
 from hybridstereo.classical import _reference as ref
+from hybridstereo.classical._pattern import _edge_phase
 from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
 
 
@@ -28,6 +30,26 @@ def test_lock_in_matches_reference(small_pair):
     z = lock_in(left, 73.0)
     z_ref = ref.lock_in_reference(left.t, left.p, 73.0)
     assert abs(z - z_ref) < 1e-6 * abs(z_ref)
+
+
+def test_lock_in_is_exact_for_unsorted_far_timestamps():
+    # the kernel's phase table is indexed from the earliest event: order and a large time base must not matter
+    rng = np.random.default_rng(3)
+    t = rng.integers(10**12, 10**12 + 2_000_000, 5_000)
+    p = rng.integers(0, 2, t.size).astype(np.uint8)
+    for f in (60.0, 73.0, 997.3):
+        re, im = K.lock_in_kernel(t, p, 1e6 / f)
+        z_ref = ref.lock_in_reference(t, p, f)
+        assert abs(complex(re, -im) - z_ref) < 1e-9 * t.size  # relative to the largest possible |Z|
+
+
+def test_edge_phase_histogram_counts_as_the_numpy_form(small_pair):
+    left = small_pair[0]
+    for f, phase in ((73.0, 0.3), (60.0, -2.0)):
+        theta = np.mod(_edge_phase(left, f, phase), 2 * np.pi)
+        expected = np.bincount(np.minimum((theta * (256 / (2 * np.pi))).astype(np.int64), 255), minlength=256)
+        counts = K.edge_phase_histogram(left.t, left.p, 1e6 / f, phase, 256)
+        np.testing.assert_array_equal(counts, expected)
 
 
 def test_estimate_modulation_frequency_and_phase(small_pair):
