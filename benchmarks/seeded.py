@@ -1,6 +1,7 @@
 """End-to-end latency of the classical-seeded network per disparity map, its census_pattern seed included.
 
-Run (quiet machine, 2 cores as in the issue):
+Run (quiet machine, 2 cores as in the issue; OMP_WAIT_POLICY as scripts/env.sh sets it, PASSIVE: with ACTIVE
+torch's idle threads spin beside ONNX Runtime's and ``auto`` keeps torch):
 
     .venv/bin/python benchmarks/seeded.py --threads 2 [--weights FILE]
 

@@ -16,7 +16,7 @@ from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import ActiveEventNetPlusFusion, frames_to_tensor
 from ._guidance import check_guidance
 from ._inference import prepare_for_inference
-from ._runtime import RUNTIMES, choose_runtime, default_runtime, ineligible, onnx_network
+from ._runtime import RUNTIMES, choose_runtime, default_runtime, ineligible, onnx_network, spinning_openmp
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._seeded import ActiveEventNetPlusSeeded
 from ._weights import MODELS, load_weights, shipped_weights_path
@@ -393,7 +393,7 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
                          extras=fx is not None or (not seeded and (hx is not None or guidance is not None)))
         if why is not None and runtime == "onnxruntime":
             raise ModelSettingsError(f"runtime='onnxruntime': {why}")
-        runtime = "torch" if why is not None or (runtime == "auto" and streamed) else runtime
+        runtime = "torch" if why is not None or (runtime == "auto" and (streamed or spinning_openmp())) else runtime
     streamed = streamed and runtime == "torch"
     was_training = net.training
     net.eval().to(device)

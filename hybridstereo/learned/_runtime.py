@@ -11,7 +11,8 @@ so later processes reuse them. ``$HYBRIDSTEREO_RUNTIME`` sets the default of ``p
 ONNX Runtime runs fp32 on the CPU, one map per pass, with as many threads as torch; it is eligible for
 ActiveEventNet, ActiveEventNet+ and the seeded network without hints (the seeded network's seed is its
 input), frames or guidance. ``auto`` uses torch elsewhere, and for the seeded network over labels one bin
-apart, which streams (one features pass per new bin). An explicit ``runtime="onnxruntime"`` that cannot be
+apart, which streams (one features pass per new bin), and where ``OMP_WAIT_POLICY=ACTIVE`` makes torch's idle
+threads spin beside ONNX Runtime's (:func:`spinning_openmp`). An explicit ``runtime="onnxruntime"`` that cannot be
 honoured raises :class:`ModelSettingsError` naming why.
 """
 
@@ -78,6 +79,18 @@ def ineligible(net, *, device, precision: str, extras: bool) -> str | None:
         return "hints, guidance and frames run in torch only (the seeded network's seed is its own input)"
     if not onnxruntime_available():
         return "onnxruntime is not installed (pip install 'hybridstereo[export]')"
+    return None
+
+
+def spinning_openmp() -> str | None:
+    """Why ``auto`` keeps torch in this process (None: no reason).
+
+    With ``OMP_WAIT_POLICY=ACTIVE`` and more than one torch thread, torch's idle OpenMP workers spin for
+    good once torch has run, and ONNX Runtime's own thread pool shares the cores with them (measured, AMD
+    EPYC, AVX2, 2 threads: the seeded network 576 ms in ONNX Runtime against 284 ms with ``PASSIVE``).
+    """
+    if os.environ.get("OMP_WAIT_POLICY", "").strip().upper() == "ACTIVE" and torch.get_num_threads() > 1:
+        return "OMP_WAIT_POLICY=ACTIVE: torch's idle OpenMP threads spin and slow ONNX Runtime's thread pool"
     return None
 
 
@@ -204,4 +217,4 @@ def choose_runtime(net, torch_pass, onnx_pass, height: int, width: int) -> str:
 
 
 __all__ = ["RUNTIMES", "OnnxNetwork", "cache_dir", "choose_runtime", "default_runtime", "ineligible",
-           "onnx_network", "onnxruntime_available"]
+           "onnx_network", "onnxruntime_available", "spinning_openmp"]

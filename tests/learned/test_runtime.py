@@ -19,6 +19,7 @@ def _cache(tmp_path, monkeypatch):
     """Each test its own cache folder, and predict's default left to the test."""
     monkeypatch.setenv("HYBRIDSTEREO_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.delenv("HYBRIDSTEREO_RUNTIME", raising=False)
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
     return tmp_path / "cache"
 
 
@@ -104,6 +105,23 @@ def test_auto_keeps_torch_where_onnxruntime_cannot_run(_cache):
     assert torch.equal(predict(windows[0], windows[0], model=seeded, hints=seed),
                        predict(windows[0], windows[0], model=seeded, hints=seed, runtime="torch"))
     assert not (_cache / "runtime_choices.json").exists() and not (_cache / "onnx").exists()
+
+
+def test_auto_keeps_torch_beside_spinning_openmp_threads(_cache, monkeypatch):
+    torch.manual_seed(1)
+    net = randomise_batchnorm(ActiveEventNet(max_disp=48)).eval()
+    left, right = small_pair(seed=6)
+    monkeypatch.setenv("OMP_WAIT_POLICY", "active")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        in_torch = predict(left, right, model=net, runtime="torch")
+        assert torch.equal(predict(left, right, model=net), in_torch)
+        assert not (_cache / "runtime_choices.json").exists() and not (_cache / "onnx").exists()
+        explicit = predict(left, right, model=net, runtime="onnxruntime")  # asked for: still honoured
+        assert (explicit - in_torch).abs().max() < 1e-3 and (_cache / "onnx").exists()
+    finally:
+        torch.set_num_threads(threads)
 
 
 def test_explicit_onnxruntime_says_why_it_cannot_run(monkeypatch):
