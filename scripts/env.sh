@@ -31,5 +31,6 @@ export MPLBACKEND=Agg
 # that spin makes 2 threads far slower than 1 (measured: ActiveEventNet 10.3 s vs 0.86 s, census SGM
 # 48 ms vs 12 ms with a nice-19 job on the other core). Sleeping waits are robust on shared CPUs, and
 # ONNX Runtime's thread pool needs them: with ACTIVE, torch's idle threads spin beside it (the seeded
-# network 576 vs 284 ms, AMD EPYC AVX2, 2 threads), so predict(runtime="auto") then keeps torch.
+# network in ONNX Runtime 489 vs 313 ms, benchmarks/seeded.py, AMD EPYC AVX2, 2 threads), so
+# predict(runtime="auto") then keeps torch.
 export OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-PASSIVE}"

@@ -86,8 +86,8 @@ def spinning_openmp() -> str | None:
     """Why ``auto`` keeps torch in this process (None: no reason).
 
     With ``OMP_WAIT_POLICY=ACTIVE`` and more than one torch thread, torch's idle OpenMP workers spin for
-    good once torch has run, and ONNX Runtime's own thread pool shares the cores with them (measured, AMD
-    EPYC, AVX2, 2 threads: the seeded network 576 ms in ONNX Runtime against 284 ms with ``PASSIVE``).
+    good once torch has run, and ONNX Runtime's own thread pool shares the cores with them (``benchmarks/seeded.py``,
+    AMD EPYC, AVX2, 2 threads: the seeded network in ONNX Runtime 489 ms, against 313 ms with ``PASSIVE``).
     """
     if os.environ.get("OMP_WAIT_POLICY", "").strip().upper() == "ACTIVE" and torch.get_num_threads() > 1:
         return "OMP_WAIT_POLICY=ACTIVE: torch's idle OpenMP threads spin and slow ONNX Runtime's thread pool"
