@@ -321,8 +321,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         Time of each frame (µs, the event time base), oldest first; required with event streams.
     f_mod : float, optional
         Projector frequency (Hz) for the seeded network's own census_pattern seed; None estimates it
-        from the events of each call (measured: +165 ms per one-label call at 346×260, AMD EPYC, so a
-        live caller should pass it).
+        from the events of each call (about +43 ms per one-label call at 346×260, ``benchmarks/seeded.py`` on a
+        2-core AMD EPYC Zen 3, so a live caller should pass it).
     runtime : {"auto", "torch", "onnxruntime"}, optional
         What runs the network. ``"auto"``: the faster of torch and ONNX Runtime for this network, input
         size, thread count and CPU, measured on the first such call and recorded in the cache folder

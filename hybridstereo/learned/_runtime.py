@@ -34,7 +34,8 @@ import torch
 from .._atomic import atomic_output
 from .._cpu import cpu_info
 from ._errors import ModelSettingsError
-from ._export import GRAPH_INPUTS, GRAPH_OUTPUTS, export_onnx
+from ._export import GRAPH_INPUTS, export_onnx
+from ._seeded import fill_seed
 
 RUNTIMES = ("auto", "torch", "onnxruntime")
 _CHOICES = "runtime_choices.json"
@@ -142,8 +143,6 @@ class OnnxNetwork:
         for i in range(left.shape[0]):
             feed = [left[i:i + 1], right[i:i + 1]]
             if seed is not None:
-                from ._seeded import fill_seed
-
                 s = seed[i:i + 1].float()
                 valid = torch.isfinite(s)
                 c = valid.float() if seed_confidence is None else seed_confidence[i:i + 1].float()
