@@ -74,6 +74,8 @@ def register(subparsers):
     p.add_argument("--refine-width", type=positive_int, default=32,
                    help="activeeventnet_plus_seeded: channels of its full-resolution refinement (default 32; "
                         "fewer is faster)")
+    p.add_argument("--band-px", type=positive_int, default=4,
+                   help="activeeventnet_plus_seeded: half-width of the band searched around the seed (px; default 4)")
     p.add_argument("--crop-schedule", type=_crop_schedule, default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")
@@ -106,7 +108,8 @@ def run(args) -> int:
     extra = {} if args.recipe == "paper" else dict(warmup_steps=args.warmup_steps, curriculum=args.curriculum,
                                                       ema_decay=args.ema_decay, init=args.init,
                                                       temporal_residual=args.temporal_residual,
-                                                      seed_method=args.seed_method, refine_width=args.refine_width)
+                                                      seed_method=args.seed_method, refine_width=args.refine_width,
+                                                      band_px=args.band_px)
     settings = make(
         model=args.model, modality=modality, frame_rate_hz=frame_rate, max_disp=args.max_disp,
         cost_volume=args.cost_volume, conv=args.conv,

@@ -113,6 +113,8 @@ class TrainSettings:
     refine_width : int
         The seeded network: channels of its full-resolution refinement (its speed; see
         :class:`~hybridstereo.learned.ActiveEventNetPlusSeededSettings`).
+    band_px : int
+        The seeded network: half-width of its band around the seed (px; ``2·band_px + 1`` disparities).
     seed_method : {"simulated", "census_pattern", "census", "sgbm"}
         The seeded network: seeds drawn from the ground truth (``"simulated"``, :mod:`._seeds`) or this
         matcher's real answers, precomputed per sample (:mod:`._seed_cache`; curriculum scenes keep
@@ -163,6 +165,7 @@ class TrainSettings:
     temporal_residual: bool = True
     seed_method: str = "simulated"
     refine_width: int = 32
+    band_px: int = 4
     crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
     stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
     precision: str = "auto"
@@ -225,6 +228,8 @@ class TrainSettings:
             raise ModelSettingsError(f"seed_method must be one of {SEED_METHODS}, got {self.seed_method!r}")
         if self.refine_width != 32 and not self.seeded:
             raise ModelSettingsError(f"refine_width is for model='activeeventnet_plus_seeded', got {self.model!r}")
+        if self.band_px != 4 and not self.seeded:
+            raise ModelSettingsError(f"band_px is for model='activeeventnet_plus_seeded', got {self.model!r}")
         if self.seed_method != "simulated" and not self.seeded:
             raise ModelSettingsError(f"seed_method {self.seed_method!r} is for model='activeeventnet_plus_seeded'")
         if self.seeded and self.representation != "paper_image":
@@ -263,7 +268,7 @@ class TrainSettings:
             elif self.seeded:
                 model = ActiveEventNetPlusSeeded(max_disp=self.max_disp, in_channels=in_channels,
                                                  num_bins=self.num_bins, temporal_cell=self.temporal_cell,
-                                                 refine_width=self.refine_width)
+                                                 refine_width=self.refine_width, band_px=self.band_px)
             elif self.model == "activeeventnet_plus_fusion":
                 model = ActiveEventNetPlusFusion(**common, temporal_cell=self.temporal_cell, num_bins=self.num_bins,
                                                  modality=self.modality, temporal_residual=self.temporal_residual)

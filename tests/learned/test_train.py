@@ -428,3 +428,18 @@ def test_seeded_network_trains_on_census_pattern_answers_precomputed_per_sample(
         tiny(seed_method="census_pattern")  # a network without a seed input
     with pytest.raises(ModelSettingsError, match="seed_method must be one of"):
         tiny(model="activeeventnet_plus_seeded", seed_method="oracle")
+
+
+def test_seeded_band_width_reaches_the_network_and_its_weights(tmp_path):
+    """``band_px`` (the band-width ablation) builds a band of 2·band_px + 1 disparities and travels with the weights."""
+    from hybridstereo.learned import save_weights
+
+    net = tiny(model="activeeventnet_plus_seeded", band_px=2).build_model()
+    torch.testing.assert_close(net.offsets, torch.arange(-2.0, 3.0))
+    save_weights(net, tmp_path / "w.safetensors")
+    assert load_weights(tmp_path / "w.safetensors").settings.band_px == 2
+    old = json.loads(tiny(model="activeeventnet_plus_seeded").to_json())
+    del old["band_px"]  # a checkpoint written before the setting existed resumes with the default band
+    assert TrainSettings.from_json(json.dumps(old)).band_px == 4
+    with pytest.raises(ModelSettingsError, match="band_px is for"):
+        tiny(band_px=2)  # a network without a band
