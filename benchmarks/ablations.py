@@ -10,13 +10,23 @@ Studies (``--study``):
   and ConvLSTM;
 * ``conv``            — MobileNet blocks (paper) vs standard convolutions;
 * ``representation``  — the paper's 3-channel event image, 2-channel counts, a 5-bin voxel grid, a
-  time surface and a mixed-density stack.
+  time surface and a mixed-density stack;
+* ``seed-band``       — the classical-seeded network (census_pattern seeds) with a band of ±2, ±4
+  (shipped) and ±8 px around its seed;
+* ``seed-method``     — the seeded network (band ±4) trained and scored on the answers of
+  census_pattern (shipped), census and SGBM.
+
+The seeded studies start every row from scratch with the shipped recipe's curriculum (a quarter of
+each batch random-dot scenes) and score each row on its own matcher's answers on the test split
+(precomputed like training's, :mod:`hybridstereo.learned._seed_cache`); the ``seed filled`` column is
+that matcher's nearest-filled map on the same frames. The two studies share their
+``census_pattern, band ±4`` row (one run folder).
 
 Every row is trained by the function behind ``hybridstereo train`` (:func:`hybridstereo.learned._train.train`,
-resumable: rerun with a larger ``--budget`` to continue) on ``DATA/train`` (model selection on
-``DATA/val``) and scored on ``DATA/test`` with the same representation, precomputed like the training
-data: frame-averaged EPE, RMSE, D1-all over ``0 < gt < 192`` (dense outputs, density 1), parameters and
-the median forward time per sample at the test size. Rows are compared with the first row of their
+resumable: rerun the same command after an interruption; a time budget can be raised to continue) on
+``DATA/train`` (model selection on ``DATA/val``) and scored on ``DATA/test`` with the same representation,
+precomputed like the training data: frame-averaged EPE, RMSE, D1-all over ``0 < gt < 192`` (dense
+outputs, density 1), parameters and the median forward time per sample at the test size. Rows are compared with the first row of their
 study in the ``EPE ÷ first`` column.
 
 Run from the repository root on a dataset of ``hybridstereo simulate-dataset`` (long: one training per
@@ -26,6 +36,9 @@ row; run it under ``nice``)::
     # a quick end-to-end check (minutes):
     nice -n 19 .venv/bin/python benchmarks/ablations.py --data data/sim_default --study conv --budget 2steps \\
         --crop 64x128 --max-samples 2
+
+A budget in steps is also the schedule's length (warm-up, then cosine to zero at the budget); a budget in
+time keeps the recipe's epochs.
 """
 
 from __future__ import annotations
@@ -33,6 +46,7 @@ from __future__ import annotations
 import argparse
 import functools
 import math
+import re
 import statistics
 import time
 from pathlib import Path
@@ -50,10 +64,20 @@ STUDIES = {
     "conv": [(conv, dict(model="activeeventnet", conv=conv)) for conv in ("mobilenet", "standard")],
     "representation": [(rep, dict(model="activeeventnet", representation=rep))
                        for rep in ("paper_image", "count_image", "voxel_grid", "time_surface", "event_stack")],
+    "seed-band": [(f"census_pattern, band ±{band}", dict(model="activeeventnet_plus_seeded", seed_method="census_pattern",
+                                                          band_px=band, curriculum=0.25)) for band in (2, 4, 8)],
+    "seed-method": [(f"{method}, band ±4", dict(model="activeeventnet_plus_seeded", seed_method=method, curriculum=0.25))
+                    for method in ("census_pattern", "census", "sgbm")],
 }
 
 
-def train_row(data: Path, runs: Path, name: str, overrides: dict, args):
+def _run_folder(runs: Path, study: str, name: str) -> Path:
+    """A row's run folder; the seeded studies share one folder, so their common row is trained once."""
+    group = "seeded" if study.startswith("seed-") else study
+    return runs / group / re.sub(r"[^A-Za-z0-9_.-]+", "", name.replace("±", "pm").replace(" ", "_"))
+
+
+def train_row(data: Path, run: Path, overrides: dict, args):
     """Train one row (resumed when its run folder exists); returns (settings, model with the best weights)."""
     import torch
 
@@ -61,11 +85,11 @@ def train_row(data: Path, runs: Path, name: str, overrides: dict, args):
     from hybridstereo.learned._train import TrainSettings, parse_budget, train
 
     h, w = (int(v) for v in args.crop.lower().split("x"))
+    steps, minutes = parse_budget(args.budget)
+    schedule = dict(total_steps=steps, warmup_steps=min(100, steps // 10)) if steps else {}
     settings = TrainSettings(max_disp=args.max_disp, batch_size=args.batch_size, crop_schedule=((0, h, w),),
                              precision=args.precision, seed=args.seed, val_every=args.val_every,
-                             val_max_samples=args.max_samples, **overrides)
-    run = runs / name.replace(" ", "").replace("=", "")
-    steps, minutes = parse_budget(args.budget)
+                             val_max_samples=args.max_samples, **schedule, **overrides)
     start = time.monotonic()
     init = args.init_weights.get(settings.model)  # fine-tune every row of that model from one file
     summary = train(settings, data, run, budget_steps=steps, budget_minutes=minutes, progress=False,
@@ -124,19 +148,35 @@ def _test_cache(data: Path, settings) -> Path:
                             representation=settings.representation)
 
 
+def _test_seeds(data: Path, settings):
+    """The row's matcher's answers on the test split (``CachedSeeds``), or None for a network without a seed."""
+    from hybridstereo.learned._seed_cache import CachedSeeds, precompute_seeds
+
+    if not settings.seeded:
+        return None
+    folder = precompute_seeds(_test_view(data), "test", _test_cache(data, settings), method=settings.seed_method,
+                              max_disp=settings.max_disp)
+    return CachedSeeds(folder)
+
+
 def score(data: Path, settings, model, max_samples: int) -> dict:
-    """Frame-averaged metrics and the median forward time of ``model`` on the test split."""
+    """Frame-averaged metrics and the median forward time of ``model`` on the test split.
+
+    A seeded row gets its matcher's answers as seed and confidence; ``seed_epe`` is then the dense EPE of
+    those answers nearest-filled on the same frames (NaN for other rows, and for frames without an answer).
+    """
     import torch
 
     from hybridstereo.evaluation import average_frames
     from hybridstereo.learned import pad_for_network
     from hybridstereo.learned._data import CachedSplit
-    from hybridstereo.metrics import evaluate
+    from hybridstereo.metrics import evaluate, fill_nearest
 
     split = CachedSplit(_test_cache(data, settings))
+    seeds = _test_seeds(data, settings)
     ids = np.unique(np.linspace(0, len(split) - 1, min(len(split), max_samples)).round().astype(int))
     model.eval()
-    frames, times = [], []
+    frames, times, seed_errors = [], [], []
     with torch.inference_mode():
         for i in ids:
             left, right, gt = split.sample(int(i))[:3]
@@ -144,13 +184,32 @@ def score(data: Path, settings, model, max_samples: int) -> dict:
                 left, right = left[0], right[0]
             lp, top = pad_for_network(left[None], model.settings.num_disp)
             rp, _ = pad_for_network(right[None], model.settings.num_disp)
+            extra = ()
+            if seeds is not None:
+                seed, confidence = seeds.crop(int(i))
+                extra = tuple(_padded(m, lp, top) for m in (seed, confidence))
+                filled = fill_nearest(seed)
+                valid = np.isfinite(gt.numpy()) & (gt.numpy() > 0) & (gt.numpy() < 192)
+                if np.isfinite(filled).any() and valid.any():
+                    seed_errors.append(float(np.abs(filled - gt.numpy())[valid].mean()))
             start = time.perf_counter()
-            pred = model(lp, rp)[0, top:, :gt.shape[1]].float().numpy()
+            out = model(lp, rp, *extra)
+            pred = (out[0] if seeds is not None else out)[0, top:, :gt.shape[1]].float().numpy()
             times.append((time.perf_counter() - start) * 1e3)
             frames.append(evaluate(pred, gt.numpy(), max_disp=192))
     out = average_frames(frames)
     out["ms"] = statistics.median(times[1:] or times)
     out["params"] = sum(p.numel() for p in model.parameters())
+    out["seed_epe"] = float(np.mean(seed_errors)) if seed_errors else math.nan
+    return out
+
+
+def _padded(values: np.ndarray, like, top: int):
+    """``values`` [h, w] placed like the padded network input ``like`` [1, ..., H, W] (NaN in the padding)."""
+    import torch
+
+    out = torch.full((1, *like.shape[-2:]), float("nan"))
+    out[:, top:top + values.shape[0], :values.shape[1]] = torch.from_numpy(values)
     return out
 
 
@@ -194,15 +253,15 @@ def main() -> None:
         print(f"\n== {study}", flush=True)
         rows, first = [], None
         for name, overrides in STUDIES[study]:
-            settings, model = train_row(args.data, runs / study, name, overrides, args)
+            settings, model = train_row(args.data, _run_folder(runs, study, name), overrides, args)
             s = score(args.data, settings, model, args.max_samples)
             first = first if first is not None else s["epe"]
             rows.append([name, fmt(s["epe"]), fmt(s["rmse"]), fmt(s["d1"]), fmt(s["bad3"]),
-                         fmt(s["epe"] / first if first else math.nan, 2), f"{s['params'] / 1e6:.3f}",
-                         fmt(s["ms"], 1)])
+                         fmt(s["epe"] / first if first else math.nan, 2), fmt(s["seed_epe"]),
+                         f"{s['params'] / 1e6:.3f}", fmt(s["ms"], 1)])
         print(f"\n### {study}\n")
-        print("| row | EPE | RMSE | D1-all | >3px | EPE ÷ first | params (M) | ms |")
-        print("|---|---|---|---|---|---|---|---|")
+        print("| row | EPE | RMSE | D1-all | >3px | EPE ÷ first | seed filled EPE | params (M) | ms |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for row in rows:
             print("| " + " | ".join(row) + " |")
 
