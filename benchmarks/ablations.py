@@ -16,11 +16,15 @@ Studies (``--study``):
 * ``seed-method``     — the seeded network (band ±4) trained and scored on the answers of
   census_pattern (shipped), census and SGBM.
 
-The seeded studies start every row from scratch with the shipped recipe's curriculum (a quarter of
-each batch random-dot scenes) and score each row on its own matcher's answers on the test split
+The seeded studies train every row with the shipped recipe's curriculum (a quarter of each batch
+random-dot scenes) and score each row on its own matcher's answers on the test split
 (precomputed like training's, :mod:`hybridstereo.learned._seed_cache`); the ``seed filled`` column is
 that matcher's nearest-filled map on the same frames. The two studies share their
-``census_pattern, band ±4`` row (one run folder).
+``census_pattern, band ±4`` row (one run folder). Start them from the seeded network trained on simulated
+seeds (``--init-weights activeeventnet_plus_seeded=training/seeded_v1/best.safetensors``): it has seen no
+matcher, so no seed method is favoured; a band other than ±4 re-initialises the five tensors whose shape
+depends on it. From scratch, 600 steps on census_pattern's answers did not learn (validation 5.25 → 6.31 →
+7.12 px at steps 200 / 400 / 600 with band ±2).
 
 Every row is trained by the function behind ``hybridstereo train`` (:func:`hybridstereo.learned._train.train`,
 resumable: rerun the same command after an interruption; a time budget can be raised to continue) on

@@ -33,7 +33,7 @@ from hybridstereo import cpu_info
 EXPERIMENTS = ("projector", "light", "motion", "bins")
 BIN_LENGTHS_MS = (5, 10, 20, 50)
 CLASSICAL = ("sgbm", "sgm_recon", "census", "census_pattern")
-LEARNED = ("activeeventnet", "activeeventnet_plus")
+LEARNED = ("activeeventnet", "activeeventnet_plus", "activeeventnet_plus_seeded")
 
 
 def scenes(experiment: str) -> list[tuple[str, dict]]:
