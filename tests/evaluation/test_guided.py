@@ -10,8 +10,8 @@ from hybridstereo.cli import main
 from hybridstereo.evaluation import METHOD_NAMES
 from hybridstereo.evaluation._methods import make_method
 from hybridstereo.io.dataset import SequenceWriter, open_sequence
-from hybridstereo.learned import ActiveEventNet, ActiveEventNetPlus, MissingWeightsError, predict, save_weights
-from hybridstereo.learned._weights import shipped_weights_path
+from hybridstereo.learned import (ActiveEventNet, ActiveEventNetPlus, MissingWeightsError, predict, save_weights,
+                                  shipped_weights_path)
 from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
 
 
