@@ -30,8 +30,8 @@ Every row is trained by the function behind ``hybridstereo train`` (:func:`hybri
 resumable: rerun the same command after an interruption; a time budget can be raised to continue) on
 ``DATA/train`` (model selection on ``DATA/val``) and scored on ``DATA/test`` with the same representation,
 precomputed like the training data: frame-averaged EPE, RMSE, D1-all over ``0 < gt < 192`` (dense
-outputs, density 1), parameters and the median forward time per sample at the test size. Rows are compared with the first row of their
-study in the ``EPE ÷ first`` column.
+outputs, density 1), parameters and the median forward time per sample at the test size. Rows are
+compared with the first row of their study in the ``EPE ÷ first`` column.
 
 Run from the repository root on a dataset of ``hybridstereo simulate-dataset`` (long: one training per
 row; run it under ``nice``)::
@@ -68,9 +68,11 @@ STUDIES = {
     "conv": [(conv, dict(model="activeeventnet", conv=conv)) for conv in ("mobilenet", "standard")],
     "representation": [(rep, dict(model="activeeventnet", representation=rep))
                        for rep in ("paper_image", "count_image", "voxel_grid", "time_surface", "event_stack")],
-    "seed-band": [(f"census_pattern, band ±{band}", dict(model="activeeventnet_plus_seeded", seed_method="census_pattern",
-                                                          band_px=band, curriculum=0.25)) for band in (2, 4, 8)],
-    "seed-method": [(f"{method}, band ±4", dict(model="activeeventnet_plus_seeded", seed_method=method, curriculum=0.25))
+    "seed-band": [(f"census_pattern, band ±{band}",
+                   dict(model="activeeventnet_plus_seeded", seed_method="census_pattern", band_px=band, curriculum=0.25))
+                  for band in (2, 4, 8)],
+    "seed-method": [(f"{method}, band ±4",
+                     dict(model="activeeventnet_plus_seeded", seed_method=method, curriculum=0.25))
                     for method in ("census_pattern", "census", "sgbm")],
 }
 
