@@ -186,6 +186,7 @@ def score(data: Path, settings, model, max_samples: int) -> dict:
     with torch.inference_mode():
         for i in ids:
             left, right, gt = split.sample(int(i))[:3]
+            gt = gt.numpy()
             if settings.model == "activeeventnet":
                 left, right = left[0], right[0]
             lp, top = pad_for_network(left[None], model.settings.num_disp)
@@ -193,29 +194,21 @@ def score(data: Path, settings, model, max_samples: int) -> dict:
             extra = ()
             if seeds is not None:
                 seed, confidence = seeds.crop(int(i))
-                extra = tuple(_padded(m, lp, top) for m in (seed, confidence))
+                extra = tuple(pad_for_network(torch.from_numpy(m)[None], model.settings.num_disp, value=math.nan)[0]
+                              for m in (seed, confidence))
                 filled = fill_nearest(seed)
-                valid = np.isfinite(gt.numpy()) & (gt.numpy() > 0) & (gt.numpy() < 192)
+                valid = np.isfinite(gt) & (gt > 0) & (gt < 192)
                 if np.isfinite(filled).any() and valid.any():
-                    seed_errors.append(float(np.abs(filled - gt.numpy())[valid].mean()))
+                    seed_errors.append(float(np.abs(filled - gt)[valid].mean()))
             start = time.perf_counter()
             out = model(lp, rp, *extra)
             pred = (out[0] if seeds is not None else out)[0, top:, :gt.shape[1]].float().numpy()
             times.append((time.perf_counter() - start) * 1e3)
-            frames.append(evaluate(pred, gt.numpy(), max_disp=192))
+            frames.append(evaluate(pred, gt, max_disp=192))
     out = average_frames(frames)
     out["ms"] = statistics.median(times[1:] or times)
     out["params"] = sum(p.numel() for p in model.parameters())
     out["seed_epe"] = float(np.mean(seed_errors)) if seed_errors else math.nan
-    return out
-
-
-def _padded(values: np.ndarray, like, top: int):
-    """``values`` [h, w] placed like the padded network input ``like`` [1, ..., H, W] (NaN in the padding)."""
-    import torch
-
-    out = torch.full((1, *like.shape[-2:]), float("nan"))
-    out[:, top:top + values.shape[0], :values.shape[1]] = torch.from_numpy(values)
     return out
 
 

@@ -252,13 +252,7 @@ def _frame_inputs(net, frames_left, frames_right, frame_times_us, times_us, n: i
 
 def _pad_hints(x, num_disp):
     """Pad hints like :func:`pad_for_network` pads the inputs, with NaN (no hint) instead of zeros."""
-    if x is None:
-        return None
-    height, width = x.shape[-2:]
-    padded, top = pad_for_network(x, num_disp)
-    out = torch.full_like(padded, float("nan"))
-    out[..., top:, :width] = x
-    return out
+    return None if x is None else pad_for_network(x, num_disp, value=float("nan"))[0]
 
 
 def predict(left, right, *, model="activeeventnet", weights=None, precision: str = "auto", device=None,
