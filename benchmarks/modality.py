@@ -18,12 +18,28 @@ Data (everything cached under ``--data``, so a rerun trains and scores only what
 * ``DATA/scenes/<scene>``: the three test scenes (indoor normal light, indoor low light,
   high-speed preset), projector on, frames at 30 Hz;
 * ``DATA/runs/<modality>-<rate>Hz``: training runs (resumed when the budget is raised; the budget
-  counts per invocation), evaluated with their last weights (``last.safetensors``, written from the
-  checkpoint so that a short budget without a validation step still gives weights).
+  counts per invocation), evaluated with their validated weights (``best.safetensors``: the weight
+  average with re-estimated BatchNorm statistics, chosen on ``--val-samples`` fixed validation
+  samples) or, when no validation ran yet, their last weights (``last.safetensors``, written from the
+  checkpoint).
+
+Equal training per row: give the budget in steps (``--budget 200steps``). Every row then sees the same
+number of training *samples* (steps × ``--batch-size``) whatever its cost per step; the cosine
+schedule spans exactly the budget and the run validates at its last step. A wall-time budget
+(``30m``) gives the cheap frame-only rows several times the samples of the event rows.
+
+Fine-tuning (``--init-weights FILE``, e.g. the shipped ActiveEventNet+): every row starts from that
+file's tensors wherever name and shape match (the event path of the fusion; the hourglasses and heads
+of the frame-only row), with the file's architecture (max_disp, cost volume, temporal cell, bins);
+the frame branch and the fusion attention start fresh.
 
 Run from the repository root (long: one training per row; run it under ``nice``)::
 
     nice -n 19 .venv/bin/python benchmarks/modality.py --budget 30m
+    # the table of the README: every row fine-tuned from the shipped ActiveEventNet+ for 200 steps
+    nice -n 19 .venv/bin/python benchmarks/modality.py --data /work/data/modality --train 48 --val 12 \\
+        --duration 1.0 --budget 200steps --crop 96x192 --rates 5 15 --val-samples 100 --threads 1 \\
+        --init-weights hybridstereo/weights/activeeventnet_plus.safetensors
     # a quick end-to-end check on a small rig (a few minutes on 2 cores):
     nice -n 19 .venv/bin/python benchmarks/modality.py --data /tmp/modality --width 96 --max-disp 32 \\
         --train 1 --val 1 --duration 0.3 --budget 2steps --crop 32x64 --max-labels 2 --rates 5 15
@@ -60,7 +76,7 @@ def training_data(data: Path, args) -> None:
 
     plan = DatasetPlan(n_train=args.train, n_val=args.val, n_test=0, duration_s=args.duration, seed=args.seed,
                        real_pair_in_test=False, rig=rig(args.width), aps_rate_hz=RECORDED_RATE_HZ)
-    written = simulate_dataset(data, plan, progress=True)
+    written = simulate_dataset(data, plan, progress=True, workers=args.workers)
     if written:
         print(f"simulated {len(written)} training/validation sequence(s) in {data}", flush=True)
 
@@ -85,39 +101,97 @@ def test_scenes(data: Path, args) -> dict:
     return out
 
 
-def train_row(data: Path, modality: str, rate: float, args) -> Path:
-    """Train one row (resumable) and return its last weights."""
+def architecture(args) -> dict:
+    """Network settings of every row: the ``--init-weights`` file's (so all its tensors transfer) or the flags."""
+    from dataclasses import asdict
+
+    from hybridstereo.learned import load_weights
+
+    if args.init_weights is None:
+        return dict(max_disp=args.max_disp, num_bins=args.num_bins)
+    net = asdict(load_weights(args.init_weights).settings)
+    keys = ("max_disp", "num_bins", "cost_volume", "conv", "temporal_cell", "temporal_residual")
+    return {k: net[k] for k in keys if k in net}
+
+
+def train_row(data: Path, modality: str, rate: float, args) -> tuple[Path, int]:
+    """Train one row (resumable); returns its validated weights (before a validation, its last ones) and step."""
     import torch
+
+    from safetensors import safe_open
 
     from hybridstereo.learned import save_weights
     from hybridstereo.learned._train import TrainSettings, parse_budget, train
 
     h, w = (int(v) for v in args.crop.lower().split("x"))
-    settings = TrainSettings(model="activeeventnet_plus_fusion", modality=modality,
-                             frame_rate_hz=0.0 if modality == "events" else float(rate), max_disp=args.max_disp,
-                             num_bins=args.num_bins, batch_size=args.batch_size, crop_schedule=((0, h, w),),
-                             seed=args.seed, val_every=args.val_every, val_max_samples=4)
-    run = data / "runs" / (modality.replace("+", "_") + ("" if modality == "events" else f"-{rate:g}Hz"))
     steps, minutes = parse_budget(args.budget)
+    schedule = {} if steps is None else dict(total_steps=steps, warmup_steps=min(args.warmup_steps, steps // 4))
+    settings = TrainSettings(model="activeeventnet_plus_fusion", modality=modality,
+                             frame_rate_hz=0.0 if modality == "events" else float(rate), **architecture(args),
+                             batch_size=args.batch_size, crop_schedule=((0, h, w),), lr=args.lr, **schedule,
+                             seed=args.seed, val_every=args.val_every or steps or 500, val_max_samples=args.val_samples)
+    run = data / "runs" / (modality.replace("+", "_") + ("" if modality == "events" else f"-{rate:g}Hz"))
     t0 = time.monotonic()
-    summary = train(settings, data, run, budget_steps=steps, budget_minutes=minutes, progress=False)
-    print(f"trained {run.name}: step {summary['step']}, last loss {summary['last_loss']:.3f} "
-          f"({time.monotonic() - t0:.0f} s)", flush=True)
+    summary = train(settings, data, run, budget_steps=steps, budget_minutes=minutes, progress=False,
+                    init_weights=args.init_weights)
+    print(f"trained {run.name}: step {summary['step']}, last loss {summary['last_loss']:.3f}, best validation "
+          f"{summary['best_val_epe']:.3f} ({time.monotonic() - t0:.0f} s)", flush=True)
     ckpt = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=True)
+    best = run / "best.safetensors"
+    if best.is_file():
+        with safe_open(str(best), framework="pt") as f:
+            if int((f.metadata() or {}).get("step", -1)) == int(ckpt["step"]):
+                return best, int(ckpt["step"])
     model = settings.build_model()
     model.load_state_dict(ckpt["model"])
     return save_weights(model, run / "last.safetensors",
-                        metadata={"step": ckpt["step"], "train_settings": settings.to_json()})
+                        metadata={"step": ckpt["step"], "train_settings": settings.to_json()}), int(ckpt["step"])
 
 
-def score_row(weights: Path, modality: str, rate: float, scenes: dict, args) -> dict:
-    """Frame-level metrics of one trained row on every scene: {scene: [frame dicts]}."""
+def reference(scenes: dict, bins: int, args) -> dict:
+    """census_pattern on every scene, as the fair protocol's reference: {scene: evaluate_sequence result}."""
     from hybridstereo.evaluation import EvalSettings, evaluate_sequence, make_method
 
-    method = make_method("activeeventnet_plus_fusion", weights=weights, modality=modality,
-                         frame_rate_hz=None if modality == "events" else float(rate))
+    method = make_method("census_pattern")
     settings = EvalSettings(max_labels=args.max_labels)
-    return {name: evaluate_sequence(rec, method, settings)["frames"] for name, rec in scenes.items()}
+    return {name: evaluate_sequence(rec, method, settings, history_bins=bins, is_reference=True)
+            for name, rec in scenes.items()}
+
+
+def floor(scenes: dict, ref: dict) -> dict:
+    """The floor on the reference's labels: every pixel the median of the frame's valid gt. {scene: [frames]}."""
+    from hybridstereo.evaluation import EvalSettings
+    from hybridstereo.metrics import evaluate, oracle_constant
+
+    max_disp = EvalSettings().max_disp
+    out = {}
+    for name, rec in scenes.items():
+        frames = []
+        for f in ref[name]["frames"]:
+            gt = rec.disparity(f["index"])
+            constant = np.full(gt.shape, oracle_constant(gt, max_disp=max_disp), dtype=np.float32)
+            dense = evaluate(constant, gt, max_disp=max_disp)
+            common = evaluate(constant, gt, max_disp=max_disp, mask=ref[name]["masks"][f["index"]])
+            frames.append({**dense, "ms": 0.0, "views": {"dense": dense, "common": common}})
+        out[name] = frames
+    return out
+
+
+def score(method, scenes: dict, ref: dict, bins: int, args) -> dict:
+    """Frame-level metrics of one method on every scene, on the reference's labels: {scene: [frame dicts]}."""
+    from hybridstereo.evaluation import EvalSettings, evaluate_sequence
+
+    settings = EvalSettings(max_labels=args.max_labels)
+    return {name: evaluate_sequence(rec, method, settings, history_bins=bins,
+                                    reference_masks=ref[name]["masks"])["frames"]
+            for name, rec in scenes.items()}
+
+
+def row_method(weights: Path, modality: str, rate: float):
+    from hybridstereo.evaluation import make_method
+
+    return make_method("activeeventnet_plus_fusion", weights=weights, modality=modality,
+                       frame_rate_hz=None if modality == "events" else float(rate))
 
 
 def fmt(v: float, digits: int = 3) -> str:
@@ -138,7 +212,17 @@ def main() -> None:
     ap.add_argument("--num-bins", type=int, default=3)
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--crop", default="128x256", help="training crop HxW (multiples of 16)")
-    ap.add_argument("--val-every", type=int, default=500)
+    ap.add_argument("--val-every", type=int, default=None,
+                    help="validation interval in steps (default: the step budget, i.e. once at the end; else 500)")
+    ap.add_argument("--val-samples", type=int, default=4, help="fixed validation samples")
+    ap.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (AdamW, cosine)")
+    ap.add_argument("--warmup-steps", type=int, default=25, help="linear warm-up (at most a quarter of the budget)")
+    ap.add_argument("--init-weights", type=Path, default=None,
+                    help="weights every row is fine-tuned from (e.g. the shipped ActiveEventNet+)")
+    ap.add_argument("--workers", type=int, default=None, help="simulation processes (default: CPU count)")
+    ap.add_argument("--simulate-only", action="store_true", help="write the data, train nothing")
+    ap.add_argument("--train-only", action="store_true",
+                    help="train the rows, score nothing (e.g. rows split over two processes, then one scoring run)")
     ap.add_argument("--max-labels", type=int, default=16, help="labels scored per scene")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
@@ -156,33 +240,50 @@ def main() -> None:
     data = args.data
     training_data(data, args)
     scenes = test_scenes(data, args)
-    rows = []
-    for modality in args.modalities:
-        for rate in ([math.nan] if modality == "events" else args.rates):
-            weights = train_row(data, modality, rate, args)
-            rows.append((modality, rate, score_row(weights, modality, rate, scenes, args)))
+    if args.simulate_only:
+        return
+    trained = [(modality, rate, *train_row(data, modality, rate, args))
+               for modality in args.modalities for rate in ([math.nan] if modality == "events" else args.rates)]
+    if args.train_only:
+        return
+    from hybridstereo.evaluation import make_method
 
-    overall = {(m, r): average_frames([f for fr in per.values() for f in fr]) for m, r, per in rows}
-    runtime = {(m, r): float(np.median([f["ms"] for fr in per.values() for f in fr])) for m, r, per in rows}
-    events_epe = next((overall[(m, r)]["epe"] for m, r, _ in rows if m == "events"), math.nan)
+    bins = int(architecture(args)["num_bins"])
+    ref = reference(scenes, bins, args)
+    rows = [("floor", math.nan, "–", floor(scenes, ref)),
+            ("census_pattern (filled)", math.nan, "–", {n: r["frames"] for n, r in ref.items()})]
+    if args.init_weights is not None:  # the starting point: what fine-tuning on this data changed
+        start = make_method("activeeventnet_plus", weights=args.init_weights)
+        rows.append(("events, not fine-tuned", math.nan, "0", score(start, scenes, ref, bins, args)))
+    for modality, rate, weights, step in trained:
+        rows.append((modality, rate, str(step), score(row_method(weights, modality, rate), scenes, ref, bins, args)))
+
+    def view(frames, name):
+        return average_frames([f["views"][name] for f in frames])
+
     names = [name for name, _ in SCENES]
-    header = ["modality", "frames Hz", "EPE", "RMSE", "D1-all", "density", "ms", "EPE ÷ events",
-              *(f"EPE / D1 {n}" for n in names)]
-    print(f"\n### Modality table (simulated; budget {args.budget} per row; {torch.get_num_threads()} torch "
-          f"threads, CPU; errors frame-averaged over {len(scenes)} scenes × ≤ {args.max_labels} labels)\n")
+    floor_epe = view([f for fr in rows[0][3].values() for f in fr], "dense")["epe"]
+    header = ["modality", "frames Hz", "steps", "dense EPE", "dense D1-all", "density", "EPE on census_pattern px",
+              "floor EPE / EPE", "ms", *(f"dense EPE / D1 {n}" for n in names)]
+    start = "" if args.init_weights is None else f"fine-tuned from {args.init_weights}; "
+    print(f"\n### Modality table (simulated; {start}budget {args.budget} per row, batch {args.batch_size}; "
+          f"{torch.get_num_threads()} torch threads, CPU; frame-averaged over {len(scenes)} scenes × ≤ "
+          f"{args.max_labels} labels, the same labels for every row)\n")
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
-    for m, r, per in rows:
-        s = overall[(m, r)]
-        scene_cells = []
-        for n in names:
-            a = average_frames(per[n])
-            scene_cells.append(f"{fmt(a['epe'])} / {fmt(a['d1'])}")
-        ratio = s["epe"] / events_epe if events_epe and not math.isnan(events_epe) else math.nan
-        print("| " + " | ".join([m, "–" if math.isnan(r) else f"{r:g}", fmt(s["epe"]), fmt(s["rmse"]), fmt(s["d1"]),
-                                 fmt(s["density"]), fmt(runtime[(m, r)], 1), fmt(ratio, 2), *scene_cells]) + " |")
-    print("\nms: median wall time per label of the evaluation method (event images + network; frames read once "
-          "per scene).")
+    for m, r, steps, per in rows:
+        every = [f for fr in per.values() for f in fr]
+        dense, common, own = view(every, "dense"), view(every, "common"), average_frames(every)
+        verdict = "–" if m == "floor" else (f"{floor_epe / dense['epe']:.2f}×" if dense["epe"] < floor_epe
+                                             else "**below floor**")
+        ms = "–" if m == "floor" else fmt(float(np.median([f["ms"] for f in every])), 1)
+        scene_cells = [f"{fmt(view(per[n], 'dense')['epe'])} / {fmt(view(per[n], 'dense')['d1'])}" for n in names]
+        print("| " + " | ".join([m, "–" if math.isnan(r) else f"{r:g}", steps, fmt(dense["epe"]), fmt(dense["d1"]),
+                                 fmt(own["density"]), fmt(common["epe"]), verdict, ms, *scene_cells]) + " |")
+    print("\nDense: a method's holes nearest-filled (census_pattern's, and a frame-only row's before its first "
+          "frame). EPE on census_pattern px: on the pixels census_pattern answered in the same label. floor: one "
+          "constant per label, the median of its valid ground truth. ms: median wall time per label (event "
+          "images + network; frames read once per scene).")
 
 
 if __name__ == "__main__":

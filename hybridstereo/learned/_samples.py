@@ -76,8 +76,10 @@ class StepBatches(Dataset):
 
     ``left``/``right``: ``[B, T, C, h, w]`` float32 network inputs (for paper images the
     ImageNet-normalised colours), ``gt``: ``[B, h, w]`` float32 (NaN invalid), ``frames``: the
-    fusion's keyword arguments (``{}`` without frames; frame caches are not augmented and take no
-    curriculum scenes). ``split`` may be None for a curriculum-only run (``curriculum = 1``).
+    fusion's keyword arguments (``{}`` without frames; frame caches are not augmented). A curriculum
+    scene beside a frames cache has no APS frame: zero frames with an infinite age, as the cache
+    stores a label before the first frame, so it trains the fusion's events-only path. ``split`` may
+    be None for a curriculum-only run (``curriculum = 1``).
 
     Parameters
     ----------
@@ -104,8 +106,6 @@ class StepBatches(Dataset):
                  usable: np.ndarray | None = None, seeds: bool = False, real_seeds=None):
         if split is None and curriculum < 1.0:
             raise ModelSettingsError("a run without a dataset trains on curriculum scenes only (curriculum = 1)")
-        if split is not None and split.has_frames and curriculum > 0:
-            raise ModelSettingsError("curriculum: scenes have no APS frames; use curriculum=0 with a frames cache")
         if seeds and split is not None and (not split.paper or split.has_frames):
             raise ModelSettingsError("seeds: simulated seeds need a paper-image cache without frames")
         if real_seeds is not None and (not seeds or split is None or len(real_seeds) != len(split)):
@@ -157,6 +157,14 @@ class StepBatches(Dataset):
                                                                        max_disp=self.curriculum_settings.max_disp)
         return (*out, torch.from_numpy(seed), torch.from_numpy(confidence))
 
+    @staticmethod
+    def _no_frames(crop):
+        """A sample's frame pair and age when it has no frame: zero frames ``[1, h, w]``, age ∞ µs."""
+        from ._fusion import frames_to_tensor
+
+        blank = frames_to_tensor(np.zeros(tuple(crop), dtype=np.uint8))[0]
+        return blank, blank.clone(), torch.tensor(float("inf"), dtype=torch.float32)
+
     def __getitem__(self, step: int):
         step = int(step)
         rng = np.random.default_rng([self.seed, step, 11])
@@ -166,6 +174,8 @@ class StepBatches(Dataset):
         for _ in range(n_curriculum):
             left, right, gt = render_pair(rng, *crop, num_bins=self.num_bins, settings=self.curriculum_settings)
             samples.append(self._with_seed(left, right, gt, rng))
+            if self.split is not None and self.split.has_frames:
+                samples[-1] = (*samples[-1], *self._no_frames(crop))
         columns = [torch.stack(x) for x in zip(*samples)]
         frames = {}
         if self.seeds:

@@ -98,6 +98,8 @@ class TrainSettings:
         Supervise the three intermediate stages at 1/4 resolution (``stages="train"``).
     curriculum : float
         Fraction of each batch drawn from random-dot scenes (:mod:`._curriculum`); 1 needs no dataset.
+        The scenes have no APS frames: with ``events+frames`` they train the events-only path (a frames-only
+        network takes none).
     augment : bool
         Augment paper-image samples without frames (:func:`~._samples.augment_codes`); other caches
         are used as stored.
@@ -222,8 +224,9 @@ class TrainSettings:
             raise ModelSettingsError(f"ema_decay must be in [0, 1), got {self.ema_decay!r}")
         if not (isinstance(self.curriculum, (int, float)) and 0 <= self.curriculum <= 1):
             raise ModelSettingsError(f"curriculum must be a fraction in [0, 1], got {self.curriculum!r}")
-        if self.uses_frames and self.curriculum > 0:
-            raise ModelSettingsError("curriculum: scenes have no APS frames; a modality with frames needs curriculum=0")
+        if self.modality == "frames" and self.curriculum > 0:
+            raise ModelSettingsError("curriculum: random-dot scenes have no APS frames, so a frames-only network "
+                                     f"cannot learn from them; use curriculum=0 (got {self.curriculum!r})")
         if self.seed_method not in SEED_METHODS:
             raise ModelSettingsError(f"seed_method must be one of {SEED_METHODS}, got {self.seed_method!r}")
         if self.refine_width != 32 and not self.seeded:

@@ -278,6 +278,31 @@ def test_fusion_resume_is_bit_exact_and_frames_matter(framed_dataset, tmp_path):
                if v.is_floating_point())
 
 
+def test_fusion_trains_with_curriculum_scenes_on_its_events_path(framed_dataset, tmp_path):
+    """Random-dot scenes have no APS frame: in a frames batch they come with zero frames and an infinite age
+    (the cache's "no frame yet"), so the fusion trains its event path on them; a frames-only run refuses them."""
+    from hybridstereo.learned import frames_to_tensor
+    from hybridstereo.learned._curriculum import CurriculumSettings
+    from hybridstereo.learned._samples import StepBatches
+
+    split = CachedSplit(precompute_split(framed_dataset, "train", tmp_path / "cache", window_us=PERIOD_US,
+                                         num_bins=2, frame_rate_hz=50.0))
+    batches = StepBatches(split, batch_size=4, num_bins=2, seed=0, crop_at=lambda step: (32, 48), curriculum=0.5,
+                          augment=False, curriculum_settings=CurriculumSettings(max_disp=16), total_steps=3)
+    left, right, gt, _, _, frames = batches[1]
+    assert left.shape[0] == 4 and frames["frames_left"].shape == frames["frames_right"].shape == (4, 1, 32, 48)
+    ages = frames["frame_age_us"]
+    assert torch.isinf(ages[2:]).all()  # the two curriculum scenes: no frame
+    blank = frames_to_tensor(np.zeros((32, 48), np.uint8))[0]
+    for k in (2, 3):
+        assert torch.equal(frames["frames_left"][k], blank) and torch.equal(frames["frames_right"][k], blank)
+    summary = train(fused(modality="events+frames", curriculum=0.5), framed_dataset, tmp_path / "run",
+                    budget_steps=2, progress=False)
+    assert summary["step"] == 2 and np.isfinite(summary["last_loss"])
+    with pytest.raises(ModelSettingsError, match="frames-only"):
+        fused(modality="frames", curriculum=0.5)
+
+
 def test_fusion_settings_validation():
     with pytest.raises(ModelSettingsError, match="frame_rate_hz"):
         fused(modality="frames", frame_rate_hz=0.0)
@@ -384,6 +409,7 @@ def test_seeded_network_trains_on_simulated_seeds_and_resumes_exactly(dataset, t
 
 
 def test_seeded_network_trains_on_census_pattern_answers_precomputed_per_sample(tmp_path):
+    from hybridstereo.learned import frames_to_tensor
     from hybridstereo.learned._curriculum import CurriculumSettings
     from hybridstereo.learned._samples import StepBatches
     from hybridstereo.learned._seed_cache import CachedSeeds, precompute_seeds, seed_folder
