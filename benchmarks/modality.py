@@ -114,7 +114,7 @@ def architecture(args) -> dict:
     return {k: net[k] for k in keys if k in net}
 
 
-def train_row(data: Path, modality: str, rate: float, args) -> tuple[Path, int]:
+def train_row(data: Path, modality: str, rate: float, net: dict, args) -> tuple[Path, int]:
     """Train one row (resumable); returns its validated weights (before a validation, its last ones) and step."""
     import torch
 
@@ -127,7 +127,7 @@ def train_row(data: Path, modality: str, rate: float, args) -> tuple[Path, int]:
     steps, minutes = parse_budget(args.budget)
     schedule = {} if steps is None else dict(total_steps=steps, warmup_steps=min(args.warmup_steps, steps // 4))
     settings = TrainSettings(model="activeeventnet_plus_fusion", modality=modality,
-                             frame_rate_hz=0.0 if modality == "events" else float(rate), **architecture(args),
+                             frame_rate_hz=0.0 if modality == "events" else float(rate), **net,
                              batch_size=args.batch_size, crop_schedule=((0, h, w),), lr=args.lr, **schedule,
                              seed=args.seed, val_every=args.val_every or steps or 500, val_max_samples=args.val_samples)
     run = data / "runs" / (modality.replace("+", "_") + ("" if modality == "events" else f"-{rate:g}Hz"))
@@ -158,23 +158,13 @@ def reference(scenes: dict, bins: int, args) -> dict:
             for name, rec in scenes.items()}
 
 
-def floor(scenes: dict, ref: dict) -> dict:
-    """The floor on the reference's labels: every pixel the median of the frame's valid gt. {scene: [frames]}."""
-    from hybridstereo.evaluation import EvalSettings
-    from hybridstereo.metrics import evaluate, oracle_constant
+def floor(scenes: dict, ref: dict, bins: int, args) -> dict:
+    """The floor on the reference's labels (every pixel the median of the frame's valid gt): {scene: [frames]}."""
+    from hybridstereo.evaluation import EvalSettings, floor_frames
 
-    max_disp = EvalSettings().max_disp
-    out = {}
-    for name, rec in scenes.items():
-        frames = []
-        for f in ref[name]["frames"]:
-            gt = rec.disparity(f["index"])
-            constant = np.full(gt.shape, oracle_constant(gt, max_disp=max_disp), dtype=np.float32)
-            dense = evaluate(constant, gt, max_disp=max_disp)
-            common = evaluate(constant, gt, max_disp=max_disp, mask=ref[name]["masks"][f["index"]])
-            frames.append({**dense, "ms": 0.0, "views": {"dense": dense, "common": common}})
-        out[name] = frames
-    return out
+    settings = EvalSettings(max_labels=args.max_labels)
+    return {name: floor_frames(rec, settings, history_bins=bins, reference_masks=ref[name]["masks"])
+            for name, rec in scenes.items()}
 
 
 def score(method, scenes: dict, ref: dict, bins: int, args) -> dict:
@@ -242,15 +232,16 @@ def main() -> None:
     scenes = test_scenes(data, args)
     if args.simulate_only:
         return
-    trained = [(modality, rate, *train_row(data, modality, rate, args))
+    net = architecture(args)
+    trained = [(modality, rate, *train_row(data, modality, rate, net, args))
                for modality in args.modalities for rate in ([math.nan] if modality == "events" else args.rates)]
     if args.train_only:
         return
     from hybridstereo.evaluation import make_method
 
-    bins = int(architecture(args)["num_bins"])
+    bins = int(net["num_bins"])
     ref = reference(scenes, bins, args)
-    rows = [("floor", math.nan, "–", floor(scenes, ref)),
+    rows = [("floor", math.nan, "–", floor(scenes, ref, bins, args)),
             ("census_pattern (filled)", math.nan, "–", {n: r["frames"] for n, r in ref.items()})]
     if args.init_weights is not None:  # the starting point: what fine-tuning on this data changed
         start = make_method("activeeventnet_plus", weights=args.init_weights)
