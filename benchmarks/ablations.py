@@ -18,7 +18,7 @@ Studies (``--study``):
 
 The seeded studies train every row with the shipped recipe's curriculum (a quarter of each batch
 random-dot scenes) and score each row on its own matcher's answers on the test split
-(precomputed like training's, :mod:`hybridstereo.learned._seed_cache`); the ``seed filled`` column is
+(precomputed like training's, :func:`hybridstereo.learned.training.precompute_seeds`); the ``seed filled`` column is
 that matcher's nearest-filled map on the same frames. The two studies share their
 ``census_pattern, band ±4`` row (one run folder). Start them from the seeded network trained on simulated
 seeds (``--init-weights activeeventnet_plus_seeded=training/seeded_v1/best.safetensors``): it has seen no
@@ -26,7 +26,7 @@ matcher, so no seed method is favoured; a band other than ±4 re-initialises the
 depends on it. From scratch, 600 steps on census_pattern's answers did not learn (validation 5.25 → 6.31 →
 7.12 px at steps 200 / 400 / 600 with band ±2).
 
-Every row is trained by the function behind ``hybridstereo train`` (:func:`hybridstereo.learned._train.train`,
+Every row is trained by the function behind ``hybridstereo train`` (:func:`hybridstereo.learned.training.train`,
 resumable: rerun the same command after an interruption; a time budget can be raised to continue) on
 ``DATA/train`` (model selection on ``DATA/val``) and scored on ``DATA/test`` with the same representation,
 precomputed like the training data: frame-averaged EPE, RMSE, D1-all over ``0 < gt < 192`` (dense
@@ -88,7 +88,7 @@ def train_row(data: Path, run: Path, overrides: dict, args):
     import torch
 
     from hybridstereo.learned import load_weights
-    from hybridstereo.learned._train import TrainSettings, parse_budget, train
+    from hybridstereo.learned.training import TrainSettings, parse_budget, train
 
     h, w = (int(v) for v in args.crop.lower().split("x"))
     steps, minutes = parse_budget(args.budget)
@@ -110,7 +110,7 @@ def train_row(data: Path, run: Path, overrides: dict, args):
 
 
 def _channels(data: Path, settings) -> int:
-    from hybridstereo.learned._data import CachedSplit
+    from hybridstereo.learned.training import CachedSplit
 
     return CachedSplit(_test_cache(data, settings)).channels
 
@@ -144,10 +144,9 @@ def _test_view(data: Path) -> Path:
 
 
 def _test_cache(data: Path, settings) -> Path:
-    from hybridstereo.learned._data import precompute_split
-    from hybridstereo.learned._train import _default_window
+    from hybridstereo.learned.training import default_window, precompute_split
 
-    window = settings.window_us or _default_window(data)
+    window = settings.window_us or default_window(data)
     view = _test_view(data)
     cache = view / f"{settings.representation}-w{window}-T{settings.bins}"
     return precompute_split(view, "test", cache, window_us=window, num_bins=settings.bins,
@@ -156,7 +155,7 @@ def _test_cache(data: Path, settings) -> Path:
 
 def _test_seeds(data: Path, settings):
     """The row's matcher's answers on the test split (``CachedSeeds``), or None for a network without a seed."""
-    from hybridstereo.learned._seed_cache import CachedSeeds, precompute_seeds
+    from hybridstereo.learned.training import CachedSeeds, precompute_seeds
 
     if not settings.seeded:
         return None
@@ -175,7 +174,7 @@ def score(data: Path, settings, model, max_samples: int) -> dict:
 
     from hybridstereo.evaluation import average_frames
     from hybridstereo.learned import pad_for_network
-    from hybridstereo.learned._data import CachedSplit
+    from hybridstereo.learned.training import CachedSplit
     from hybridstereo.metrics import evaluate, fill_nearest
 
     split = CachedSplit(_test_cache(data, settings))

@@ -38,8 +38,7 @@ def main() -> None:
     args = ap.parse_args()
     print(f"# CPU: {cpu_info().describe()}", flush=True)  # figures hold for this CPU only
 
-    from hybridstereo.learned import ActiveEventNetPlus, to_channels_last
-    from hybridstereo.learned._fusion import ActiveEventNetPlusFusion
+    from hybridstereo.learned import ActiveEventNetPlus, ActiveEventNetPlusFusion, to_channels_last
 
     torch.set_num_threads(args.threads)
     w, h = (int(v) for v in args.size.split("x"))

@@ -19,10 +19,14 @@ import torch
 
 from hybridstereo import cpu_info
 from hybridstereo.learned import ActiveEventNet
-from hybridstereo.learned._curriculum import CurriculumSettings, render_pair
-from hybridstereo.learned._data import decode_paper_codes, paper_palette
-from hybridstereo.learned._init import identity_init
-from hybridstereo.learned._loss import paper_loss
+from hybridstereo.learned.training import (
+    CurriculumSettings,
+    decode_paper_codes,
+    identity_init,
+    paper_loss,
+    paper_palette,
+    render_pair,
+)
 
 HEIGHT, WIDTH, MAX_DISP, BATCH = 64, 128, 48, 4
 

@@ -2,7 +2,7 @@
 
 For every frame rate (``--rates``, default 5 10 15 Hz) and modality (``events``, ``frames``,
 ``events+frames``) this trains ``activeeventnet_plus_fusion`` with the same training function as
-``hybridstereo train`` (:func:`hybridstereo.learned._train.train`, ``--budget`` each, e.g. ``30m`` or
+``hybridstereo train`` (:func:`hybridstereo.learned.training.train`, ``--budget`` each, e.g. ``30m`` or
 ``500steps``) and scores it with the same method as ``hybridstereo eval --methods
 activeeventnet_plus_fusion`` on three simulated test scenes — normal light, low light and high speed
 — printing one table: EPE, RMSE, D1-all (frame-averaged over all scenes' labels), density, the median
@@ -121,7 +121,7 @@ def train_row(data: Path, modality: str, rate: float, net: dict, args) -> tuple[
     from safetensors import safe_open
 
     from hybridstereo.learned import save_weights
-    from hybridstereo.learned._train import TrainSettings, parse_budget, train
+    from hybridstereo.learned.training import TrainSettings, parse_budget, train
 
     h, w = (int(v) for v in args.crop.lower().split("x"))
     steps, minutes = parse_budget(args.budget)

@@ -23,8 +23,7 @@ import numpy as np
 
 from hybridstereo import cpu_info
 from hybridstereo import EventStream
-from hybridstereo.geometry import EventRectifier, StereoCalibration
-from hybridstereo.geometry._kernels import remap_events_reference
+from hybridstereo.geometry import EventRectifier, StereoCalibration, remap_events_reference
 
 
 def calibration() -> StereoCalibration:

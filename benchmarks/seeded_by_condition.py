@@ -21,8 +21,7 @@ import torch
 
 from hybridstereo import cpu_info
 from hybridstereo.learned import load_network, pad_for_network, prepare_for_inference
-from hybridstereo.learned._data import CachedSplit, decode_paper_codes
-from hybridstereo.learned._seed_cache import CachedSeeds, seed_folder
+from hybridstereo.learned.training import CachedSeeds, CachedSplit, decode_paper_codes, seed_folder
 from hybridstereo.metrics import fill_nearest
 
 

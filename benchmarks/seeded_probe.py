@@ -27,12 +27,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from hybridstereo import cpu_info
-from hybridstereo.learned import ActiveEventNetPlusSeeded
-from hybridstereo.learned._curriculum import CurriculumSettings
-from hybridstereo.learned._data import CachedSplit
-from hybridstereo.learned._loss import seeded_loss
-from hybridstereo.learned._samples import StepBatches
-from hybridstereo.learned._seeded import fill_seed
+from hybridstereo.learned import ActiveEventNetPlusSeeded, fill_seed
+from hybridstereo.learned.training import CachedSplit, CurriculumSettings, StepBatches, seeded_loss
 
 MAX_DISP = 96
 

@@ -53,7 +53,7 @@ def _representations_panel(seq_dir: Path, out: Path) -> None:
 
 
 def _methods(log) -> list:
-    from .evaluation._methods import make_method
+    from .evaluation import make_method
     from .learned import MissingWeightsError
 
     methods = [make_method(name) for name in ("sgbm", "sgm_recon", "census", "census_pattern")]
@@ -81,8 +81,7 @@ def run_demo(out_dir, *, duration_s: float = 0.4, seed: int = 0, log=print) -> l
     import torch
     from tqdm import tqdm
 
-    from .evaluation import EvalSettings, find_sequences, run_evaluation, write_reports
-    from .evaluation._figures import FigureCollector
+    from .evaluation import EvalSettings, FigureCollector, find_sequences, run_evaluation, write_reports
 
     out = Path(out_dir)
     data = out / "data"

@@ -47,7 +47,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from ..sim import APSSettings, ProjectorSettings, RigSettings, SimulationSettings
-    from ..sim._dataset import sequence_name, write_sequence
+    from ..sim import sequence_name, write_sequence
 
     projector = ProjectorSettings(enabled=_on_off(args.projector), f_mod_hz=args.f_mod, modulation=args.modulation)
     settings = SimulationSettings.from_preset(args.preset, duration_s=args.duration, projector=projector,

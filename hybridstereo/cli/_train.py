@@ -98,7 +98,7 @@ def run(args) -> int:
 
     import torch
 
-    from ..learned._train import TrainSettings, parse_budget, train
+    from ..learned.training import TrainSettings, parse_budget, train
 
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._natural_sort import natural_key
 from ..io import RecordingError
 from ..io.dataset import open_sequence
 
@@ -126,13 +127,11 @@ class PaperSequence:
 
 
 def _paper_folder_samples(seq: Path) -> list[tuple[str, str, str | None]]:
-    from ..io._paper import _natural
-
     left_dir, right_dir, depth_dir = (seq / d for d in _PAPER_DIRS)
     if not right_dir.is_dir():
         raise RecordingError(f"{seq}: has {_PAPER_DIRS[0]} but no {_PAPER_DIRS[1]}")
     samples = []
-    for left in sorted(left_dir.glob("*.npy"), key=_natural):
+    for left in sorted(left_dir.glob("*.npy"), key=natural_key):
         right = right_dir / left.name
         if not right.is_file():
             raise RecordingError(f"{right}: missing (pair of {left.name})")

@@ -133,7 +133,7 @@ class FramedStreamMethod(StreamMethod):
     """A :class:`StreamMethod` that also sees APS frames: ``run(left, right, t_us, window_us, meta, frames)``.
 
     ``frames`` is ``(left uint8 [H, W], right uint8 [H, W], age_us)`` — the newest pair at or before
-    ``t_us`` among the frames kept at ``frame_rate_hz`` (:func:`hybridstereo.learned._frames.subsample_frames`)
+    ``t_us`` among the frames kept at ``frame_rate_hz`` (:func:`hybridstereo.learned.subsample_frames`)
     — or None when the recording has no frame that old yet. A recording's frames are read once (on
     its first label, i.e. in the runner's warm-up) and kept while it is the current one.
     """
@@ -142,7 +142,7 @@ class FramedStreamMethod(StreamMethod):
     _frames: tuple | None = dataclasses.field(default=None, repr=False)
 
     def _recording_frames(self, recording):
-        from ..learned._frames import MissingFramesError, recorded_rate_hz, subsample_frames
+        from ..learned import MissingFramesError, recorded_rate_hz, subsample_frames
 
         if self._frames is not None and self._frames[0] is recording:
             return self._frames[1:]
@@ -168,7 +168,7 @@ class FramedStreamMethod(StreamMethod):
         return self._frames[1:]
 
     def predict(self, recording, t_us: int, window_us: int) -> np.ndarray:
-        from ..learned._frames import newest_frames
+        from ..learned import newest_frames
 
         times, left_frames, right_frames = self._recording_frames(recording)
         (index,), (age,) = newest_frames(times, [t_us])
@@ -184,7 +184,7 @@ def _weights_frame_rate(weights) -> float | None:
     """The ``frame_rate_hz`` a training run recorded in its weights file (None when it did not)."""
     import json
 
-    from ..learned._weights import read_weights, shipped_weights_path
+    from ..learned import read_weights, shipped_weights_path
 
     path = shipped_weights_path("activeeventnet_plus_fusion") if weights is None else weights
     try:
@@ -199,7 +199,7 @@ def _fusion(*, weights=None, precision: str = "auto", device: str = "cpu", modal
             frame_rate_hz: float | None = None) -> StreamMethod:
     from .. import resolve_precision
     from ..learned import ModelSettingsError, check_device, load_network, predict, prepare_for_inference
-    from ..learned._fusion import MODALITIES
+    from ..learned import MODALITIES
 
     check_device(device)
     precision = resolve_precision(precision, device)
@@ -284,7 +284,7 @@ def make_method(name: str, *, max_disp: int = CLASSICAL_MAX_DISP, weights=None, 
         method = _fusion(weights=weights, precision=precision, device=device, modality=modality,
                          frame_rate_hz=frame_rate_hz)
         method.key = {"modality": modality, "frame_rate_hz": getattr(method, "frame_rate_hz", None)}
-    from ..learned._weights import shipped_weights_path
+    from ..learned import shipped_weights_path
 
     path = shipped_weights_path(name.removesuffix("_guided")) if weights is None else weights
     method.key.update(weights_sha256=file_sha256(path), precision=method.precision)

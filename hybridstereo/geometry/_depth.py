@@ -7,7 +7,8 @@ import numpy as np
 from ._errors import CalibrationError
 
 
-def _check_rig(focal_px, baseline_m) -> tuple[float, float]:
+def check_rig(focal_px, baseline_m) -> tuple[float, float]:
+    """``(focal_px, baseline_m)`` as floats; :class:`CalibrationError` unless both are positive and finite."""
     for name, v in (("focal_px", focal_px), ("baseline_m", baseline_m)):
         if not np.isscalar(v) or not np.isfinite(v) or not float(v) > 0:
             raise CalibrationError(f"{name} must be a positive finite number, got {v!r}")
@@ -32,7 +33,7 @@ def disparity_to_depth(disparity_px, *, focal_px: float, baseline_m: float) -> n
         Depth in metres, NaN where the disparity is invalid (≤ 0 or not finite).
         The input is never modified.
     """
-    f, b = _check_rig(focal_px, baseline_m)
+    f, b = check_rig(focal_px, baseline_m)
     d = np.asarray(disparity_px, dtype=np.float64)
     valid = np.isfinite(d) & (d > 0)
     depth = np.full(d.shape, np.nan, dtype=np.float64)
@@ -57,7 +58,7 @@ def depth_to_disparity(depth_m, *, focal_px: float, baseline_m: float) -> np.nda
     disparity_px : ndarray, same shape, float32
         NaN where the depth is invalid (≤ 0 or not finite).
     """
-    f, b = _check_rig(focal_px, baseline_m)
+    f, b = check_rig(focal_px, baseline_m)
     z = np.asarray(depth_m, dtype=np.float64)
     valid = np.isfinite(z) & (z > 0)
     disp = np.full(z.shape, np.nan, dtype=np.float64)

@@ -26,7 +26,12 @@ def remap_events_kernel(events, table, width, out):  # pragma: no cover - compil
 
 
 def remap_events_reference(events: np.ndarray, table: np.ndarray, width: int) -> np.ndarray:
-    """NumPy reference of :func:`remap_events_kernel`: returns the kept, remapped events (a new array)."""
+    """NumPy reference of the remap behind :class:`EventRectifier`: returns the kept, remapped events (a new array).
+
+    ``events`` is an array of ``EVENT_DTYPE``; ``table`` a packed forward table such as
+    :attr:`EventRectifier.table` (``table[y * width + x]`` is ``(ry << 16) | rx``, or -1 where the raw pixel
+    leaves the rectified image); ``width`` the raw sensor width. The kept events stay in input order.
+    """
     j = table[events["y"].astype(np.int64) * width + events["x"].astype(np.int64)]
     keep = j >= 0
     out = events[keep].copy()

@@ -25,6 +25,7 @@ import numpy as np
 
 from .._atomic import atomic_output, check_target
 from .._errors import EventFormatError, ShapeError
+from .._natural_sort import natural_key
 from ..events import EventStream
 from ._errors import RecordingError, StorageError, where
 from ._text import check_declared_sizes
@@ -259,7 +260,7 @@ class PaperDataset:
                 continue
             if not right_dir.is_dir():
                 raise RecordingError(f"{where(seq)}has left_event_npys_corrected but no right_event_npys_corrected")
-            for left in sorted(left_dir.glob("*.npy"), key=_natural):
+            for left in sorted(left_dir.glob("*.npy"), key=natural_key):
                 right = right_dir / left.name
                 if not right.is_file():
                     raise RecordingError(f"{where(right)}missing (pair of {left.name})")
@@ -289,11 +290,6 @@ class PaperDataset:
     def __iter__(self):
         for i in range(len(self)):
             yield self[i]
-
-
-def _natural(p: Path):
-    stem = p.stem
-    return (0, int(stem), "") if stem.isdigit() else (1, 0, stem)
 
 
 def write_paper_sample(folder, name: str, left: EventStream, right: EventStream, depth=None, *,

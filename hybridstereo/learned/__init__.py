@@ -7,11 +7,12 @@ event streams or arrays and returns float32 NumPy. Weights are safetensors files
 the cost volume (guided stereo: :class:`GuidanceSettings`, :func:`classical_hints`).
 :class:`ActiveEventNetPlusFusion` adds APS frames (events + frames, the paper's extension).
 :func:`predict` runs each network in torch or ONNX Runtime, whichever is faster here (``runtime="auto"``).
+Training and its dataset caches (what ``hybridstereo train`` uses): :mod:`hybridstereo.learned.training`.
 """
 
 from ._cost_volume import COST_VOLUMES, CostVolume
 from ._export import export_onnx
-from ._frames import MissingFramesError
+from ._frames import MissingFramesError, newest_frames, recorded_rate_hz, subsample_frames
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion, ActiveEventNetPlusFusionSettings, CostFusion, frames_to_tensor
 from ._guidance import GuidanceSettings, classical_hints, modulate_cost, pool_hints
@@ -22,11 +23,11 @@ from ._predict import check_device, load_network, pad_for_network, predict
 from ._seeded import ActiveEventNetPlusSeeded, fill_seed
 from ._settings import ActiveEventNetPlusSeededSettings, ActiveEventNetPlusSettings, ActiveEventNetSettings
 from ._streaming import StreamingActiveEventNetPlus, StreamingActiveEventNetPlusSeeded
-from ._weights import load_weights, save_weights, shipped_weights_path
+from ._weights import load_weights, read_weights, save_weights, shipped_weights_path
 
 __all__ = [
     "COST_VOLUMES", "MODALITIES", "SHIFTS_PX", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusFusion",
     "ActiveEventNetPlusFusionSettings", "ActiveEventNetPlusSeeded", "ActiveEventNetPlusSeededSettings", "ActiveEventNetPlusSettings", "ActiveEventNetSettings", "CostFusion",
     "CostVolume", "GuidanceSettings", "MissingFramesError", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "StreamingActiveEventNetPlusSeeded", "WeightsError",
-    "check_device", "classical_hints", "export_onnx", "fill_seed", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_network", "load_weights", "matching_check", "modulate_cost", "pad_for_network", "pool_hints", "predict", "prepare_for_inference", "save_weights", "shipped_weights_path", "to_channels_last",
+    "check_device", "classical_hints", "export_onnx", "fill_seed", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_network", "load_weights", "matching_check", "modulate_cost", "newest_frames", "pad_for_network", "pool_hints", "predict", "prepare_for_inference", "read_weights", "recorded_rate_hz", "save_weights", "shipped_weights_path", "subsample_frames", "to_channels_last",
 ]

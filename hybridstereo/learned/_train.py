@@ -401,7 +401,8 @@ def evaluate_split(model, split: CachedSplit, settings: TrainSettings, device) -
     return evaluate_samples(model, validation_samples(split, settings), settings, device)
 
 
-def _default_window(dataset_root) -> int:
+def default_window(dataset_root) -> int:
+    """Default ``window_us``: the median label spacing (µs) of the first ``dataset_root/train`` sequence."""
     from ..io.dataset import open_sequence
 
     first = sorted(p for p in (Path(dataset_root) / "train").iterdir() if p.is_dir() and not p.name.startswith("."))[0]
@@ -440,7 +441,7 @@ def _caches(settings: TrainSettings, dataset_root, cache_dir, rank: int, distrib
         if settings.curriculum < 1:
             raise ModelSettingsError("dataset_root: required unless curriculum = 1 (random-dot scenes only)")
         return None, None, None
-    window_us = settings.window_us or _default_window(dataset_root)
+    window_us = settings.window_us or default_window(dataset_root)
     frame_key = f"-F{settings.frame_rate_hz:g}" if settings.uses_frames else ""
     cache = Path(cache_dir) if cache_dir else (Path(dataset_root) / ".cache" /
                                                f"{settings.representation}-w{window_us}-T{settings.bins}{frame_key}")

@@ -171,9 +171,9 @@ def evaluate_depth(pred_disp, gt_disp, *, focal_px: float, baseline_m: float, ma
         ``density``; ``n_valid``; ``by_range``: a list of dicts with ``range_m``,
         ``n_valid``, ``abs_rel``, ``rmse_m``, ``mae_m`` per range (NaN when empty).
     """
-    from ..geometry._depth import _check_rig
+    from ..geometry import check_rig
 
-    f, b = _check_rig(focal_px, baseline_m)
+    f, b = check_rig(focal_px, baseline_m)
     p, g, valid, _ = _prepare(pred_disp, gt_disp, max_disp, mask)
     with np.errstate(invalid="ignore"):
         answered = valid & np.isfinite(p) & (p > 0)
