@@ -34,3 +34,10 @@ export MPLBACKEND=Agg
 # network in ONNX Runtime 489 vs 313 ms, benchmarks/seeded.py, AMD EPYC AVX2, 2 threads), so
 # predict(runtime="auto") then keeps torch.
 export OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-PASSIVE}"
+# glibc malloc: keep freed memory for reuse instead of returning it to the kernel. With the defaults every
+# tensor above 32 MiB (a full-resolution activation at 346x260) is a fresh mmap whose pages all fault on first
+# touch: measured with benchmarks/seeded.py (2 threads, AMD EPYC Zen 3) the seeded network with its seed
+# 376 -> 269 ms, ActiveEventNet 377 -> 321 ms (ONNX Runtime), 524 -> 394 ms (torch). The process keeps its
+# peak memory. Other C libraries ignore these variables.
+export MALLOC_MMAP_THRESHOLD_="${MALLOC_MMAP_THRESHOLD_:-1073741824}"
+export MALLOC_TRIM_THRESHOLD_="${MALLOC_TRIM_THRESHOLD_:-4294967296}"

@@ -9,6 +9,7 @@ import torch
 from torch import nn
 
 from ._blocks import BLOCKS, conv_bn
+from ._inference import cat_channels
 
 FEATURE_CHANNELS = 32
 
@@ -49,7 +50,7 @@ class FeatureExtractor(nn.Module):
         l2 = self.layer2(x)
         l3 = self.layer3(l2)
         l4 = self.layer4(l3)
-        return torch.cat((l2, l3, l4), dim=1)
+        return cat_channels((l2, l3, l4))
 
 
 class ChannelReduction(nn.Module):

@@ -165,11 +165,17 @@ def onnx_network(net, height: int, width: int) -> OnnxNetwork:
     return _sessions[key]
 
 
+#: glibc's malloc thresholds (environment, read at process start): they change torch's speed here, since
+#: with the defaults every tensor above 32 MiB is a fresh mmap and each of its pages faults on first touch
+MALLOC_SETTINGS = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")
+
+
 def _choice_key(net, height: int, width: int) -> str:
     import onnxruntime as ort
 
+    malloc = ",".join(f"{name}={os.environ.get(name, 'default')}" for name in MALLOC_SETTINGS)
     return (f"{graph_key(net, height, width)} | {torch.get_num_threads()} threads | onnxruntime {ort.__version__} | "
-            f"{cpu_info().describe()}")
+            f"{cpu_info().describe()} | {malloc}")
 
 
 def _read_choices(path: Path) -> dict:

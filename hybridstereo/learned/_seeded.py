@@ -44,6 +44,7 @@ from ._aggregation import soft_argmin
 from ._blocks import MBV2, conv_bn
 from ._cost_volume import CostVolume
 from ._errors import ModelSettingsError
+from ._inference import cat_channels
 from ._models import _settings
 from ._settings import ActiveEventNetPlusSeededSettings
 from ._temporal import TemporalFusion
@@ -150,8 +151,8 @@ class _SeedUNet(nn.Module):
         e2 = self.enc2(e1)
         x4 = self.mid(self.enc4(e2) + self.context(context))
         up = lambda x, ref: F.interpolate(x, size=ref.shape[-2:], mode="bilinear", align_corners=False)  # noqa: E731
-        d2 = self.dec2(torch.cat((up(x4, e2), e2), dim=1))
-        d1 = self.dec1(torch.cat((up(d2, e1), e1), dim=1))
+        d2 = self.dec2(cat_channels((up(x4, e2), e2)))
+        d1 = self.dec1(cat_channels((up(d2, e1), e1)))
         # the confidence head reads the trunk detached: its loss must not pull on the residual's features
         return self.residual(d1)[:, 0], self.confidence(d1.detach())[:, 0]
 
@@ -235,6 +236,9 @@ class ActiveEventNetPlusSeeded(nn.Module):
         ``fill``: ``fill_seed(seed)`` when the caller has it (the ONNX graph takes it as inputs), else computed.
         """
         s = self.settings
+        # the correlations below are element-wise over channel groups: 3× faster on contiguous NCHW than on
+        # the channels-last features of inference (prepare_for_inference)
+        fl, fr = fl.contiguous(), fr.contiguous()
         b, t = fl.shape[:2]
         height, width = reference.shape[-2:]
         valid = torch.isfinite(seed)
