@@ -1163,21 +1163,26 @@ def leaky_integrate_kernel(x, y, t, p, log_state, t_state, log_frame, alpha_per_
 
 
 # ----------------------------------------------------------------------------- demodulation
-@nb.njit(cache=True)
-def edge_phase_histogram(t_us, p, period_us, phase, bins):
+@nb.njit(parallel=True, cache=True)
+def edge_phase_histogram(t_us, p, period_us, phase, bins, chunks=1):
     """Counts ``[bins]`` of each event's phase relative to its edge, θ = 2π·(t mod T)/T − phase − π·(1 − p), mod 2π.
 
     ON events are compared with the rising edge (0), OFF events with the falling one (π); the same
-    float64 operations, in the same order, as the NumPy form in ``_pattern._edge_phase``.
+    float64 operations, in the same order, as the NumPy form in ``_pattern._edge_phase``. The events are
+    split into ``chunks`` contiguous parts, run in parallel, each with its own counts (integers: the sum is
+    exact, whatever ``chunks``).
     """
     two_pi = 2.0 * np.pi
-    counts = np.zeros(bins)
     per_bin = bins / two_pi
-    for i in range(t_us.shape[0]):
-        theta = two_pi * ((np.float64(t_us[i]) % period_us) / period_us) - phase - np.pi * (1.0 - np.float64(p[i]))
-        theta = theta % two_pi
-        counts[min(np.int64(theta * per_bin), bins - 1)] += 1.0
-    return counts
+    n = t_us.shape[0]
+    chunks = max(1, min(chunks, n))
+    partial = np.zeros((chunks, bins))
+    for c in nb.prange(chunks):
+        for i in range(c * n // chunks, (c + 1) * n // chunks):
+            theta = two_pi * ((np.float64(t_us[i]) % period_us) / period_us) - phase - np.pi * (1.0 - np.float64(p[i]))
+            theta = theta % two_pi
+            partial[c, min(np.int64(theta * per_bin), bins - 1)] += 1.0
+    return partial.sum(axis=0)
 
 
 _LOCK_IN_BLOCK_US = 1024  # µs per block of lock_in_kernel's two-level phase table

@@ -10,6 +10,7 @@ times t with ``2π·f_mod·t − phase ≡ 0 (mod 2π)``, t in seconds on the ca
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .._errors import EventFormatError
@@ -218,8 +219,9 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
     floor = check_float("min_score", min_score, minimum=0.0)
     if len(events) == 0:
         return DEFAULT_SHARPNESS
+    chunks = min(numba.get_num_threads(), len(events) // 65536)  # one part per thread, each >= 64 k events
     counts = K.edge_phase_histogram(events.t, events.p, 1e6 / f, check_float("phase", phase, minimum=-1e9),
-                                    _PHASE_BINS)
+                                    _PHASE_BINS, max(1, chunks))
     centres = (np.arange(_PHASE_BINS) + 0.5) * (TWO_PI / _PHASE_BINS)
     scores = []
     for k in grid:

@@ -52,6 +52,20 @@ def test_edge_phase_histogram_counts_as_the_numpy_form(small_pair):
         np.testing.assert_array_equal(counts, expected)
 
 
+def test_edge_phase_histogram_chunked_counts_equal_the_numpy_form():
+    # 400 000 events in 1, 2 and 7 parallel parts
+    rng = np.random.default_rng(5)
+    n = 400_000
+    stream = EventStream.from_arrays(x=rng.integers(0, 64, n), y=rng.integers(0, 48, n),
+                                     t=np.sort(rng.integers(0, 2_000_000, n)), p=rng.integers(0, 2, n),
+                                     width=64, height=48)
+    theta = np.mod(_edge_phase(stream, 60.0, 0.7), 2 * np.pi)
+    expected = np.bincount(np.minimum((theta * (256 / (2 * np.pi))).astype(np.int64), 255), minlength=256)
+    for chunks in (1, 2, 7):
+        np.testing.assert_array_equal(K.edge_phase_histogram(stream.t, stream.p, 1e6 / 60.0, 0.7, 256, chunks),
+                                      expected)
+
+
 def test_estimate_modulation_frequency_and_phase(small_pair):
     f, phase = estimate_modulation(small_pair[0])
     assert f == pytest.approx(73.0, abs=0.05)  # not an odd harmonic (219 Hz, 365 Hz …)
