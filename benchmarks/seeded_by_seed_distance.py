@@ -1,0 +1,77 @@
+"""Where the seeded network errs: dense EPE split by each pixel's distance to the nearest census_pattern seed.
+
+Run (a simulated test split, e.g. ``simulate-dataset --out data/sim_v2 --train 24 --val 2 --test 3
+--duration 1.5 --splits test``):
+
+    .venv/bin/python benchmarks/seeded_by_seed_distance.py data/sim_v2/test/indoor_slow_* \\
+        data/sim_v2/test/indoor_static_* [--weights FILE] [--labels 8]
+
+For each sequence, its last ``--labels`` labels: census_pattern at the known modulation frequency
+(``classical_hints``, as ``predict`` computes its seed), the seeded network on that seed, and per band
+of distance to the nearest seed pixel (px): the share of the valid ground-truth pixels, their EPE, the
+share above 1 px, and the band's share of the summed error; then the signed error's median and mean.
+It tells whether the dense error is the seed's own (distance 0) or the completion far from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+from scipy import ndimage
+
+from hybridstereo import cpu_info
+from hybridstereo.io.dataset import open_sequence
+from hybridstereo.learned import classical_hints, load_network, predict, prepare_for_inference
+
+#: Distance bands (px): on a seed, next to one, and ever farther.
+BANDS = (0.0, 0.5, 2.5, 5.5, 10.5, 20.5, np.inf)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sequences", nargs="+", help="simulated sequence folders (with ground-truth disparity)")
+    parser.add_argument("--weights", default=None, help="seeded network weights (default: shipped)")
+    parser.add_argument("--labels", type=int, default=8)
+    parser.add_argument("--f-mod", type=float, default=60.0, help="projector modulation (Hz)")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(f"# CPU: {cpu_info().describe()}")
+    net = prepare_for_inference(load_network("activeeventnet_plus_seeded", args.weights))
+    for folder in args.sequences:
+        seq = open_sequence(folder)
+        window = int(np.median(np.diff(seq.label_times_us)))
+        errors = [[] for _ in BANDS[:-1]]
+        signed = []
+        for i in range(max(0, len(seq) - args.labels), len(seq)):
+            t = int(seq.label_times_us[i])
+            gt = seq.disparity(i)
+            start = t - 3 * window - 200_000  # the bins and census_pattern's demodulation history
+            left, right = seq.events("left", start, t), seq.events("right", start, t)
+            seed, conf = classical_hints(left, right, t, window, method="census_pattern", max_disp=96, f_mod=args.f_mod)
+            d = predict(left, right, model=net, times_us=[t], window_us=window, hints=seed[None],
+                        hint_confidence=conf[None])[0]
+            distance = ndimage.distance_transform_edt(~np.isfinite(seed))
+            valid = np.isfinite(gt) & (gt > 0)
+            signed.append((d - gt)[valid])
+            for k, (lo, hi) in enumerate(zip(BANDS[:-1], BANDS[1:])):
+                errors[k].append(np.abs(d - gt)[valid & (distance >= lo) & (distance < hi)])
+        errors = [np.concatenate(e) for e in errors]
+        total_n, total_err = sum(e.size for e in errors), sum(e.sum() for e in errors)
+        print(f"\n{seq.root.name if hasattr(seq, 'root') else folder} (last {args.labels} labels)")
+        print("| distance to seed (px) | share of pixels | EPE | > 1 px | share of the error |")
+        print("|---|---|---|---|---|")
+        for (lo, hi), e in zip(zip(BANDS[:-1], BANDS[1:]), errors):
+            band = f"[{lo:g}, {hi:g})" if np.isfinite(hi) else f">= {lo:g}"
+            if e.size == 0:
+                print(f"| {band} | 0 | – | – | – |")
+                continue
+            print(f"| {band} | {e.size / total_n:.3f} | {e.mean():.3f} | {np.mean(e > 1):.3f} | {e.sum() / total_err:.3f} |")
+        s = np.concatenate(signed)
+        print(f"signed error: median {np.median(s):+.3f} px, mean {s.mean():+.3f} px; dense EPE {np.abs(s).mean():.3f} px")
+
+
+if __name__ == "__main__":
+    main()
