@@ -224,7 +224,7 @@ class CostVolume(nn.Module):
         padded = torch.cat((right.new_zeros((b, c, h, d1 - 1)), right), dim=-1)  # (F.pad exports a step -1 Slice)
         if self.kind == "correlation":
             shifted = torch.stack([padded[..., d1 - 1 - d:d1 - 1 - d + w] for d in range(d0, d1)], dim=1)
-            return (left.unsqueeze(1) * mask * shifted).mean(dim=2)
+            return (left.unsqueeze(1) * shifted).mean(dim=2) * mask[:, :, 0]  # 0/1 mask after the mean: a pass less
         x = self._pair_volume(left, right, padded, ds, mask, d0, d1)
         mask = mask.reshape(1, n_d, 1, 1, w).expand(b, n_d, 1, 1, w).reshape(b * n_d, 1, 1, w)
         out = self._stack_2d(x, mask, [d for _ in range(b) for d in range(d0, d1)])

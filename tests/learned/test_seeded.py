@@ -49,6 +49,30 @@ def test_band_correlation_peaks_at_the_true_disparity():
     torch.testing.assert_close(inner[:, 6], (left ** 2).mean(1)[..., 8:])
 
 
+def _band_by_grid_sampling(left, right, centre, offsets, groups):
+    """The band by bilinear grid sampling of every channel at every offset (the first implementation)."""
+    n, c, h, w = left.shape
+    k = len(offsets)
+    xs = torch.arange(w, dtype=left.dtype).reshape(1, 1, 1, w)
+    ys = torch.arange(h, dtype=left.dtype).reshape(1, 1, h, 1).expand(n, k, h, w)
+    x_right = xs - (centre + offsets.reshape(1, -1, 1, 1)) / 4
+    grid = torch.stack((2 * x_right / (w - 1) - 1, 2 * ys / (h - 1) - 1), dim=-1)
+    sampled = torch.nn.functional.grid_sample(right, grid.reshape(n, k * h, w, 2), mode="bilinear",
+                                              padding_mode="zeros", align_corners=True).reshape(n, c, k, h, w)
+    lg = left.reshape(n, groups, c // groups, 1, h, w)
+    return (lg * sampled.reshape(n, groups, c // groups, k, h, w)).mean(dim=2).reshape(n, groups * k, h, w)
+
+
+@pytest.mark.parametrize("offsets", [torch.arange(-4, 5, dtype=torch.float32), torch.tensor([-2.5, 0.0, 3.0, 7.0])])
+def test_band_correlation_equals_grid_sampling(offsets):
+    # fractional centres, some pixels reading left of the view's first column and right of its last
+    torch.manual_seed(3)
+    left, right = torch.randn(2, 16, 12, 30), torch.randn(2, 16, 12, 30)
+    centre = torch.rand(2, 1, 12, 30) * 60 - 10
+    torch.testing.assert_close(band_correlation(left, right, centre, offsets, groups=4),
+                               _band_by_grid_sampling(left, right, centre, offsets, groups=4), atol=1e-5, rtol=1e-4)
+
+
 @pytest.mark.parametrize("refine_width", [32, 16])
 def test_untrained_network_returns_the_filled_seed(refine_width, tmp_path):
     from hybridstereo.learned import load_weights, save_weights
