@@ -290,3 +290,16 @@ def test_soft_argmin_equals_the_softmax_formula():
     d = torch.arange(40, dtype=torch.float64).reshape(1, -1, 1, 1)
     assert torch.allclose(disparity.double(), (prob * d).sum(1), atol=1e-4)
     assert torch.allclose(peak.double(), prob.amax(1), atol=1e-6)
+
+
+def test_channel_concatenation_of_channels_last_tensors_equals_torch_cat():
+    from hybridstereo.learned._inference import cat_channels
+
+    torch.manual_seed(6)
+    a, b = torch.randn(2, 5, 7, 9), torch.randn(2, 3, 7, 9)
+    expected = torch.cat((a, b), dim=1)
+    cl = [x.contiguous(memory_format=torch.channels_last) for x in (a, b)]
+    joined = cat_channels(cl)
+    assert torch.equal(joined, expected) and joined.is_contiguous(memory_format=torch.channels_last)
+    mixed = cat_channels((cl[0], b))  # not all channels-last: torch.cat's own path
+    assert torch.equal(mixed, expected)
