@@ -4,7 +4,7 @@ Run (a simulated test split, e.g. ``simulate-dataset --out data/sim_v2 --train 2
 --duration 1.5 --splits test``):
 
     .venv/bin/python benchmarks/seeded_by_seed_distance.py data/sim_v2/test/indoor_slow_* \\
-        data/sim_v2/test/indoor_static_* [--weights FILE] [--labels 8]
+        data/sim_v2/test/indoor_static_* [--weights FILE] [--labels 8] [--peers activeeventnet activeeventnet_plus]
 
 For each sequence, its last ``--labels`` labels: census_pattern at the known modulation frequency
 (``classical_hints``, as ``predict`` computes its seed), the seeded network on that seed, and per band
@@ -25,6 +25,8 @@ from hybridstereo import cpu_info
 from hybridstereo.io.dataset import open_sequence
 from hybridstereo.learned import classical_hints, load_network, predict, prepare_for_inference
 
+#: census_pattern demodulates over the last 0.5 s (``classical.pattern_sgm``).
+_PATTERN_HISTORY_US = 500_000
 #: Distance bands (px): on a seed, next to one, and ever farther.
 BANDS = (0.0, 0.5, 2.5, 5.5, 10.5, 20.5, np.inf)
 
@@ -35,20 +37,24 @@ def main(argv=None):
     parser.add_argument("--weights", default=None, help="seeded network weights (default: shipped)")
     parser.add_argument("--labels", type=int, default=8)
     parser.add_argument("--f-mod", type=float, default=60.0, help="projector modulation (Hz)")
+    parser.add_argument("--peers", nargs="*", default=[], help="plain networks scored on the same bands "
+                        "(e.g. activeeventnet activeeventnet_plus; shipped weights)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     print(f"# CPU: {cpu_info().describe()}")
     net = prepare_for_inference(load_network("activeeventnet_plus_seeded", args.weights))
+    peers = {name: prepare_for_inference(load_network(name)) for name in args.peers}
     for folder in args.sequences:
         seq = open_sequence(folder)
         window = int(np.median(np.diff(seq.label_times_us)))
         errors = [[] for _ in BANDS[:-1]]
+        peer_errors = {name: [[] for _ in BANDS[:-1]] for name in peers}
         signed = []
         for i in range(max(0, len(seq) - args.labels), len(seq)):
             t = int(seq.label_times_us[i])
             gt = seq.disparity(i)
-            start = t - 3 * window - 200_000  # the bins and census_pattern's demodulation history
+            start = t - max(3 * window, _PATTERN_HISTORY_US)  # the three bins, census_pattern's history
             left, right = seq.events("left", start, t), seq.events("right", start, t)
             seed, conf = classical_hints(left, right, t, window, method="census_pattern", max_disp=96, f_mod=args.f_mod)
             d = predict(left, right, model=net, times_us=[t], window_us=window, hints=seed[None],
@@ -56,19 +62,26 @@ def main(argv=None):
             distance = ndimage.distance_transform_edt(~np.isfinite(seed))
             valid = np.isfinite(gt) & (gt > 0)
             signed.append((d - gt)[valid])
+            answers = [(d, errors)] + [(predict(left, right, model=peer, times_us=[t], window_us=window)[0],
+                                        peer_errors[name]) for name, peer in peers.items()]
             for k, (lo, hi) in enumerate(zip(BANDS[:-1], BANDS[1:])):
-                errors[k].append(np.abs(d - gt)[valid & (distance >= lo) & (distance < hi)])
+                in_band = valid & (distance >= lo) & (distance < hi)
+                for answer, table in answers:
+                    table[k].append(np.abs(answer - gt)[in_band])
         errors = [np.concatenate(e) for e in errors]
+        peer_errors = {name: [np.concatenate(e) for e in table] for name, table in peer_errors.items()}
         total_n, total_err = sum(e.size for e in errors), sum(e.sum() for e in errors)
-        print(f"\n{seq.root.name if hasattr(seq, 'root') else folder} (last {args.labels} labels)")
-        print("| distance to seed (px) | share of pixels | EPE | > 1 px | share of the error |")
-        print("|---|---|---|---|---|")
-        for (lo, hi), e in zip(zip(BANDS[:-1], BANDS[1:]), errors):
+        print(f"\n{folder} (last {args.labels} labels)")
+        print("| distance to seed (px) | share of pixels | EPE | > 1 px | share of the error |"
+              + "".join(f" {name} EPE |" for name in peers))
+        print("|---|---|---|---|---|" + "---|" * len(peers))
+        for k, ((lo, hi), e) in enumerate(zip(zip(BANDS[:-1], BANDS[1:]), errors)):
             band = f"[{lo:g}, {hi:g})" if np.isfinite(hi) else f">= {lo:g}"
             if e.size == 0:
-                print(f"| {band} | 0 | – | – | – |")
+                print(f"| {band} | 0 | – | – | – |" + " – |" * len(peers))
                 continue
-            print(f"| {band} | {e.size / total_n:.3f} | {e.mean():.3f} | {np.mean(e > 1):.3f} | {e.sum() / total_err:.3f} |")
+            print(f"| {band} | {e.size / total_n:.3f} | {e.mean():.3f} | {np.mean(e > 1):.3f} | {e.sum() / total_err:.3f} |"
+                  + "".join(f" {table[k].mean():.3f} |" for table in peer_errors.values()))
         s = np.concatenate(signed)
         print(f"signed error: median {np.median(s):+.3f} px, mean {s.mean():+.3f} px; dense EPE {np.abs(s).mean():.3f} px")
 

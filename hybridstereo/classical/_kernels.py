@@ -1169,8 +1169,8 @@ def edge_phase_histogram(t_us, p, period_us, phase, bins, chunks=1):
 
     ON events are compared with the rising edge (0), OFF events with the falling one (π); the same
     float64 operations, in the same order, as the NumPy form in ``_pattern._edge_phase``. The events are
-    split into ``chunks`` contiguous parts, run in parallel, each with its own counts (integers: the sum is
-    exact, whatever ``chunks``).
+    split into ``chunks`` contiguous parts (at least 1), run in parallel, each with its own counts (integers:
+    the sum is exact, whatever ``chunks``).
     """
     two_pi = 2.0 * np.pi
     per_bin = bins / two_pi

@@ -221,7 +221,7 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
         return DEFAULT_SHARPNESS
     chunks = min(numba.get_num_threads(), len(events) // 65536)  # one part per thread, each >= 64 k events
     counts = K.edge_phase_histogram(events.t, events.p, 1e6 / f, check_float("phase", phase, minimum=-1e9),
-                                    _PHASE_BINS, max(1, chunks))
+                                    _PHASE_BINS, chunks)
     centres = (np.arange(_PHASE_BINS) + 0.5) * (TWO_PI / _PHASE_BINS)
     scores = []
     for k in grid:

@@ -1,4 +1,5 @@
-"""Inference-only rewrites of a network: folded BatchNorm, fused convolution + activation, channels-last.
+"""Inference-only rewrites of a network: folded BatchNorm, fused convolution + activation, channels-last;
+and the channel concatenation the networks use so that a channels-last network stays fast (:func:`cat_channels`).
 
 Each keeps the outputs up to float rounding and changes the module tree or the state dict, so apply
 them to a network after loading its weights (``predict`` and ``hybridstereo eval`` do so for the
