@@ -399,3 +399,33 @@ class SimulationSettings:
     def to_dict(self) -> dict:
         """JSON-ready description (for ``meta.json``)."""
         return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "SimulationSettings":
+        """The inverse of :meth:`to_dict` (e.g. ``meta.json``'s ``"settings"``): the same scene, bit for bit.
+
+        Raises :class:`SimulationError` naming any unknown or missing field.
+        """
+        nested = {"rig": RigSettings, "projector": ProjectorSettings, "camera": EventCameraSettings,
+                  "sampling": SamplingSettings, "aps": APSSettings}
+
+        def build(kind, values: dict, where: str):
+            if not isinstance(values, dict):
+                raise SimulationError(f"{where} must be a mapping, got {type(values).__name__}")
+            names = {f.name for f in dataclasses.fields(kind)}
+            unknown = sorted(set(values) - names)
+            if unknown:
+                raise SimulationError(f"{where} has unknown field(s) {unknown}; {kind.__name__} has {sorted(names)}")
+            fields = {}
+            for name, value in values.items():
+                if where == "settings" and name in nested:
+                    value = build(nested[name], value, f"settings.{name}")
+                elif isinstance(value, list):  # JSON turned tuples into lists
+                    value = tuple(value)
+                fields[name] = value
+            try:
+                return kind(**fields)
+            except TypeError as err:
+                raise SimulationError(f"{where}: {err}") from None
+
+        return build(cls, data, "settings")

@@ -135,3 +135,23 @@ def test_aps_motion_blur_grows_with_exposure(small_rig):
         return np.abs(np.diff(frame, axis=1)).mean()
 
     assert sharpness(40_000.0) < 0.8 * sharpness(1_000.0)
+
+
+def test_settings_from_meta_json_replay_the_same_events(small_rig):
+    import json
+
+    s = _settings("indoor", small_rig, duration_s=0.05, seed=7, light="low",
+                  projector=ProjectorSettings(f_mod_hz=75.0, offset_m=(0.03, 0.01, 0.0)))
+    r = simulate_sequence(s)
+    again = SimulationSettings.from_dict(json.loads(json.dumps(r.meta["settings"])))
+    assert again == s
+    np.testing.assert_array_equal(simulate_sequence(again).left.events, r.left.events)
+
+
+def test_settings_from_dict_names_unknown_fields():
+    data = SimulationSettings().to_dict()
+    data["projector"]["power_w"] = 1.0
+    with pytest.raises(SimulationError, match=r"settings\.projector has unknown field\(s\) \['power_w'\]"):
+        SimulationSettings.from_dict(data)
+    with pytest.raises(SimulationError, match="settings.rig must be a mapping"):
+        SimulationSettings.from_dict({**SimulationSettings().to_dict(), "rig": 3})

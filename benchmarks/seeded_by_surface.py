@@ -1,0 +1,130 @@
+"""Where the projector cannot help: dense EPE per simulated surface, beside how brightly the projector lights it.
+
+Run (a simulated test split, e.g. ``simulate-dataset --out data/sim_v2 --train 24 --val 2 --test 3
+--duration 1.5 --splits test``):
+
+    .venv/bin/python benchmarks/seeded_by_surface.py data/sim_v2/test/indoor_slow_* \\
+        data/sim_v2/test/indoor_static_* [--weights FILE] [--labels 8] [--peers activeeventnet activeeventnet_plus]
+
+The sequence's ``meta.json`` settings rebuild its scene (``SimulationSettings.from_dict``), and the renderer
+gives, at each of the last ``--labels`` label times, which surface every left pixel sees and its irradiance from
+ambient light (A) and from the projector at full power (P). A dot's modulation changes the log intensity by
+``ln(1 + P / A)``; the event camera fires only where that exceeds its contrast threshold (0.25 by default).
+Per surface (its kind, object id and median depth): its share of the valid ground-truth pixels, the 99th percentile of ``ln(1 + P / A)`` (the dot
+centres), the share of its pixels where that is at least twice the threshold (a dot centre firing on every
+edge), census_pattern's density there, and the dense EPE of the seeded network (and of ``--peers``) with the
+surface's share of the summed error. Then the dense EPE over the "lit" surfaces (at least
+:data:`LIT_SHARE` of their pixels at twice the threshold) and over the rest. The rendered ground truth is
+checked against the recorded one first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hybridstereo import cpu_info
+from hybridstereo.io.dataset import open_sequence
+from hybridstereo.learned import classical_hints, load_network, predict, prepare_for_inference
+from hybridstereo.sim import SimulationSettings, Simulator
+
+#: census_pattern demodulates over the last 0.5 s (``classical.pattern_sgm``).
+_PATTERN_HISTORY_US = 500_000
+#: A surface is "lit" when this share of its pixels sees the dots at ≥ 2× the contrast threshold. On the
+#: indoor test scenes the back wall and floor have ≤ 0.02 %, every object ≥ 1.6 %: the cut sits in the gap.
+LIT_SHARE = 1e-3
+
+
+def surface_kinds(meta: dict) -> list[str]:
+    """Each scene object's kind (``"plane"``, ``"box"``, ...), indexed by the renderer's object id."""
+    scene = meta.get("scene")
+    return [o["kind"] for o in scene.get("objects", [])] if isinstance(scene, dict) else []
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sequences", nargs="+", help="simulated sequence folders (meta.json with settings)")
+    parser.add_argument("--weights", default=None, help="seeded network weights (default: shipped)")
+    parser.add_argument("--labels", type=int, default=8)
+    parser.add_argument("--peers", nargs="*", default=[], help="plain networks scored on the same surfaces")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(f"# CPU: {cpu_info().describe()}")
+    net = prepare_for_inference(load_network("activeeventnet_plus_seeded", args.weights))
+    peers = {name: prepare_for_inference(load_network(name)) for name in args.peers}
+    methods = ["seeded"] + list(peers)
+    for folder in args.sequences:
+        meta = json.loads((Path(folder) / "meta.json").read_text())
+        if "settings" not in meta:
+            raise SystemExit(f"{folder}/meta.json has no 'settings': not a hybridstereo.sim recording")
+        settings = SimulationSettings.from_dict(meta["settings"])
+        if settings.rig.is_distorted:
+            raise SystemExit(f"{folder}: a distorted rig's raw pixels are not the rectified ones; use a rectified recording")
+        source = Simulator(settings).source
+        threshold = settings.camera.contrast_threshold
+        kinds = surface_kinds(meta)
+        seq = open_sequence(folder)
+        window = int(np.median(np.diff(seq.label_times_us)))
+        stats: dict[int, dict] = {}
+        for i in range(max(0, len(seq) - args.labels), len(seq)):
+            t = int(seq.label_times_us[i])
+            gt = seq.disparity(i)
+            view = source.sample(t * 1e-6)
+            _, rendered = source.ground_truth(t * 1e-6, view)
+            both = np.isfinite(gt) & np.isfinite(rendered)
+            if not np.allclose(gt[both], rendered[both], rtol=2e-3, atol=1e-3):  # the recording stores float16
+                raise SystemExit(f"{folder}: label {i}: the rebuilt scene's disparity differs from the "
+                                 "recording's (a scene not built from its preset, e.g. an unseen scene?)")
+            start = t - max(3 * window, _PATTERN_HISTORY_US)
+            left, right = seq.events("left", start, t), seq.events("right", start, t)
+            seed, conf = classical_hints(left, right, t, window, method="census_pattern", max_disp=96,
+                                         f_mod=settings.projector.f_mod_hz)
+            answers = [predict(left, right, model=net, times_us=[t], window_us=window, hints=seed[None],
+                               hint_confidence=conf[None])[0]]
+            answers += [predict(left, right, model=peer, times_us=[t], window_us=window)[0] for peer in peers.values()]
+            contrast = np.log1p(view.projector[0] / np.maximum(view.ambient[0], 1e-9))
+            surface = view.object_id[0]
+            valid = np.isfinite(gt) & (gt > 0)
+            for k in np.unique(surface[valid]):
+                on = valid & (surface == k)
+                s = stats.setdefault(int(k), {"n": 0, "seeded_px": 0, "contrast": [], "bright": [],
+                                              "depth_m": [], "err": np.zeros(len(methods))})
+                s["n"] += int(on.sum())
+                s["seeded_px"] += int(np.isfinite(seed[on]).sum())
+                s["contrast"].append(float(np.percentile(contrast[surface == k], 99)))
+                s["depth_m"].append(float(np.nanmedian(view.depth_m[0][on])))
+                s["bright"].append(float(np.mean(contrast[surface == k] >= 2 * threshold)))
+                s["err"] += [np.abs(a - gt)[on].sum() for a in answers]
+        total_n = sum(s["n"] for s in stats.values())
+        total_err = sum(s["err"][0] for s in stats.values())
+        print(f"\n{folder} (last {args.labels} labels; event threshold {threshold:g})")
+        print("| surface | share of pixels | dot contrast ln(1+P/A), p99 | pixels ≥ 2× threshold | census_pattern density | EPE | share of the error |"
+              + "".join(f" {name} EPE |" for name in peers))
+        print("|---|---|---|---|---|---|---|" + "---|" * len(peers))
+        for k, s in sorted(stats.items()):
+            name = f"{kinds[k] if k < len(kinds) else 'object'} {k} at {np.median(s['depth_m']):.1f} m"
+            epe = s["err"] / s["n"]
+            print(f"| {name} | {s['n'] / total_n:.3f} | {np.mean(s['contrast']):.2f} | {np.mean(s['bright']):.4f} "
+                  f"| {s['seeded_px'] / s['n']:.3f} "
+                  f"| {epe[0]:.3f} | {s['err'][0] / total_err:.3f} |" + "".join(f" {e:.3f} |" for e in epe[1:]))
+        for label, keep in (("lit", lambda s: np.mean(s["bright"]) >= LIT_SHARE),
+                            ("not lit", lambda s: np.mean(s["bright"]) < LIT_SHARE)):
+            chosen = [s for s in stats.values() if keep(s)]
+            n = sum(s["n"] for s in chosen)
+            if n == 0:
+                print(f"{label}: no pixels")
+                continue
+            epe = sum(s["err"] for s in chosen) / n
+            print(f"{label}: share {n / total_n:.3f}, dense EPE " + ", ".join(
+                f"{m} {e:.3f}" for m, e in zip(methods, epe)))
+        print("dense: " + ", ".join(f"{m} {e:.3f}" for m, e in
+                                    zip(methods, sum(s["err"] for s in stats.values()) / total_n)))
+
+
+if __name__ == "__main__":
+    main()
