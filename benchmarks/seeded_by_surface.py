@@ -6,7 +6,8 @@ Run (a simulated test split, e.g. ``simulate-dataset --out data/sim_v2 --train 2
     .venv/bin/python benchmarks/seeded_by_surface.py data/sim_v2/test/indoor_slow_* \\
         data/sim_v2/test/indoor_static_* [--weights FILE] [--labels 8] [--peers activeeventnet activeeventnet_plus]
 
-The sequence's ``meta.json`` settings rebuild its scene (``SimulationSettings.from_dict``), and the renderer
+The sequence's ``meta.json`` settings rebuild its scene (``SimulationSettings.from_dict``; an unseen scene of
+``write_unseen_dataset`` from its name and seed), and the renderer
 gives, at each of the last ``--labels`` label times, which surface every left pixel sees and its irradiance from
 ambient light (A) and from the projector at full power (P). A dot's modulation changes the log intensity by
 ``ln(1 + P / A)``; the event camera fires only where that exceeds its contrast threshold (0.25 by default).
@@ -30,7 +31,7 @@ import torch
 from hybridstereo import cpu_info
 from hybridstereo.io.dataset import open_sequence
 from hybridstereo.learned import classical_hints, load_network, predict, prepare_for_inference
-from hybridstereo.sim import SimulationSettings, Simulator
+from hybridstereo.sim import UNSEEN_SCENES, SimulationSettings, Simulator, unseen_scene, unseen_settings
 
 #: census_pattern demodulates over the last 0.5 s (``classical.pattern_sgm``).
 _PATTERN_HISTORY_US = 500_000
@@ -39,10 +40,20 @@ _PATTERN_HISTORY_US = 500_000
 LIT_SHARE = 1e-3
 
 
-def surface_kinds(meta: dict) -> list[str]:
-    """Each scene object's kind (``"plane"``, ``"box"``, ...), indexed by the renderer's object id."""
-    scene = meta.get("scene")
-    return [o["kind"] for o in scene.get("objects", [])] if isinstance(scene, dict) else []
+def rebuild(folder: str, meta: dict):
+    """(settings, view source, each object's kind) of a simulated recording: a preset scene from its
+    ``meta.json`` settings, an unseen scene (``meta["scene"]`` names it) from :func:`unseen_settings`."""
+    if "settings" not in meta:
+        raise SystemExit(f"{folder}/meta.json has no 'settings': not a hybridstereo.sim recording")
+    if isinstance(meta.get("scene"), str):
+        name = meta["scene"]
+        if name not in UNSEEN_SCENES:
+            raise SystemExit(f"{folder}: scene {name!r} is neither a preset's nor one of {UNSEEN_SCENES}")
+        settings, source = unseen_settings(name, seed=meta["seed"], duration_s=meta["duration_s"])
+        return settings, source, [o.kind for o in unseen_scene(name, seed=meta["seed"])[0].objects]
+    settings = SimulationSettings.from_dict(meta["settings"])
+    kinds = [o["kind"] for o in meta.get("scene", {}).get("objects", [])]
+    return settings, Simulator(settings).source, kinds
 
 
 def main(argv=None):
@@ -60,14 +71,10 @@ def main(argv=None):
     methods = ["seeded"] + list(peers)
     for folder in args.sequences:
         meta = json.loads((Path(folder) / "meta.json").read_text())
-        if "settings" not in meta:
-            raise SystemExit(f"{folder}/meta.json has no 'settings': not a hybridstereo.sim recording")
-        settings = SimulationSettings.from_dict(meta["settings"])
+        settings, source, kinds = rebuild(folder, meta)
         if settings.rig.is_distorted:
             raise SystemExit(f"{folder}: a distorted rig's raw pixels are not the rectified ones; use a rectified recording")
-        source = Simulator(settings).source
         threshold = settings.camera.contrast_threshold
-        kinds = surface_kinds(meta)
         seq = open_sequence(folder)
         window = int(np.median(np.diff(seq.label_times_us)))
         stats: dict[int, dict] = {}
@@ -77,9 +84,9 @@ def main(argv=None):
             view = source.sample(t * 1e-6)
             _, rendered = source.ground_truth(t * 1e-6, view)
             both = np.isfinite(gt) & np.isfinite(rendered)
-            if not np.allclose(gt[both], rendered[both], rtol=2e-3, atol=1e-3):  # the recording stores float16
+            if not np.allclose(gt[both], rendered[both], rtol=0, atol=1 / 256):  # stored in 1/256 px
                 raise SystemExit(f"{folder}: label {i}: the rebuilt scene's disparity differs from the "
-                                 "recording's (a scene not built from its preset, e.g. an unseen scene?)")
+                                 "recording's (a scene not built from its settings?)")
             start = t - max(3 * window, _PATTERN_HISTORY_US)
             left, right = seq.events("left", start, t), seq.events("right", start, t)
             seed, conf = classical_hints(left, right, t, window, method="census_pattern", max_disp=96,
