@@ -13,7 +13,9 @@ ambient light (A) and from the projector at full power (P). A dot's modulation c
 ``ln(1 + P / A)``; the event camera fires only where that exceeds its contrast threshold (0.25 by default).
 Per surface (its kind, object id and median depth): its share of the valid ground-truth pixels, the 99th percentile of ``ln(1 + P / A)`` (the dot
 centres), the share of its pixels where that is at least twice the threshold (a dot centre firing on every
-edge), census_pattern's density there, and the dense EPE of the seeded network (and of ``--peers``) with the
+edge), the share marked in the label's bin of the event image the plain networks read (``paper_image``:
+one colour per pixel with any event, so where nearly every pixel is marked it has no texture left),
+census_pattern's density there, and the dense EPE of the seeded network (and of ``--peers``) with the
 surface's share of the summed error. Then the dense EPE over the "lit" surfaces (at least
 :data:`LIT_SHARE` of their pixels at twice the threshold) and over the rest. The rendered ground truth is
 checked against the recorded one first.
@@ -31,6 +33,7 @@ import torch
 from hybridstereo import cpu_info
 from hybridstereo.io.dataset import open_sequence
 from hybridstereo.learned import classical_hints, load_network, predict, prepare_for_inference
+from hybridstereo.representations import paper_image
 from hybridstereo.sim import UNSEEN_SCENES, SimulationSettings, Simulator, unseen_scene, unseen_settings
 
 #: census_pattern demodulates over the last 0.5 s (``classical.pattern_sgm``).
@@ -94,15 +97,18 @@ def main(argv=None):
             answers = [predict(left, right, model=net, times_us=[t], window_us=window, hints=seed[None],
                                hint_confidence=conf[None])[0]]
             answers += [predict(left, right, model=peer, times_us=[t], window_us=window)[0] for peer in peers.values()]
+            image = paper_image(left, times_us=[t], window_us=window, normalize=False)[0]
+            marked = ~np.all(image == 1.0, axis=0)  # the plain networks' input: white = no event in the bin
             contrast = np.log1p(view.projector[0] / np.maximum(view.ambient[0], 1e-9))
             surface = view.object_id[0]
             valid = np.isfinite(gt) & (gt > 0)
             for k in np.unique(surface[valid]):
                 on = valid & (surface == k)
                 s = stats.setdefault(int(k), {"n": 0, "seeded_px": 0, "contrast": [], "bright": [],
-                                              "depth_m": [], "err": np.zeros(len(methods))})
+                                              "depth_m": [], "marked": 0, "err": np.zeros(len(methods))})
                 s["n"] += int(on.sum())
                 s["seeded_px"] += int(np.isfinite(seed[on]).sum())
+                s["marked"] += int(marked[on].sum())
                 s["contrast"].append(float(np.percentile(contrast[surface == k], 99)))
                 s["depth_m"].append(float(np.nanmedian(view.depth_m[0][on])))
                 s["bright"].append(float(np.mean(contrast[surface == k] >= 2 * threshold)))
@@ -110,14 +116,14 @@ def main(argv=None):
         total_n = sum(s["n"] for s in stats.values())
         total_err = sum(s["err"][0] for s in stats.values())
         print(f"\n{folder} (last {args.labels} labels; event threshold {threshold:g})")
-        print("| surface | share of pixels | dot contrast ln(1+P/A), p99 | pixels ≥ 2× threshold | census_pattern density | EPE | share of the error |"
+        print("| surface | share of pixels | dot contrast ln(1+P/A), p99 | pixels ≥ 2× threshold | event image marked | census_pattern density | EPE | share of the error |"
               + "".join(f" {name} EPE |" for name in peers))
-        print("|---|---|---|---|---|---|---|" + "---|" * len(peers))
+        print("|---|---|---|---|---|---|---|---|" + "---|" * len(peers))
         for k, s in sorted(stats.items()):
             name = f"{kinds[k] if k < len(kinds) else 'object'} {k} at {np.median(s['depth_m']):.1f} m"
             epe = s["err"] / s["n"]
             print(f"| {name} | {s['n'] / total_n:.3f} | {np.mean(s['contrast']):.2f} | {np.mean(s['bright']):.4f} "
-                  f"| {s['seeded_px'] / s['n']:.3f} "
+                  f"| {s['marked'] / s['n']:.3f} | {s['seeded_px'] / s['n']:.3f} "
                   f"| {epe[0]:.3f} | {s['err'][0] / total_err:.3f} |" + "".join(f" {e:.3f} |" for e in epe[1:]))
         for label, keep in (("lit", lambda s: np.mean(s["bright"]) >= LIT_SHARE),
                             ("not lit", lambda s: np.mean(s["bright"]) < LIT_SHARE)):
