@@ -16,6 +16,7 @@ It tells whether the dense error is the seed's own (distance 0) or the completio
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -31,39 +32,69 @@ _PATTERN_HISTORY_US = 500_000
 BANDS = (0.0, 0.5, 2.5, 5.5, 10.5, 20.5, np.inf)
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parse_network_arguments(parser: argparse.ArgumentParser, argv=None) -> argparse.Namespace:
+    """Add the arguments both seeded benchmarks share (sequences, weights, labels, peers, threads) and parse."""
     parser.add_argument("sequences", nargs="+", help="simulated sequence folders (with ground-truth disparity)")
     parser.add_argument("--weights", default=None, help="seeded network weights (default: shipped)")
-    parser.add_argument("--labels", type=int, default=8)
-    parser.add_argument("--f-mod", type=float, default=60.0, help="projector modulation (Hz)")
-    parser.add_argument("--peers", nargs="*", default=[], help="plain networks scored on the same bands "
+    parser.add_argument("--labels", type=int, default=8, help="the last N labels of each sequence")
+    parser.add_argument("--peers", nargs="*", default=[], help="plain networks scored on the same pixels "
                         "(e.g. activeeventnet activeeventnet_plus; shipped weights)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     print(f"# CPU: {cpu_info().describe()}")
+    return args
+
+
+def networks(args: argparse.Namespace):
+    """(the seeded network, {name: plain network}) ready for inference."""
     net = prepare_for_inference(load_network("activeeventnet_plus_seeded", args.weights))
-    peers = {name: prepare_for_inference(load_network(name)) for name in args.peers}
+    return net, {name: prepare_for_inference(load_network(name)) for name in args.peers}
+
+
+@dataclass
+class LabelAnswers:
+    """One label: its time (µs), ground truth, census_pattern seed ``[H, W]`` (px, NaN = none), the left events
+    of its window and census_pattern's history, and the answers (seeded network first, then each peer)."""
+
+    t_us: int
+    gt: np.ndarray
+    seed: np.ndarray
+    left: object
+    answers: list
+
+
+def answers_at(seq, i: int, net, peers: dict, *, f_mod: float) -> LabelAnswers:
+    """Label ``i`` of ``seq``: census_pattern at ``f_mod`` (as ``predict`` seeds itself), the seeded network on
+    that seed, and each peer on the same events."""
+    window = int(np.median(np.diff(seq.label_times_us)))
+    t = int(seq.label_times_us[i])
+    start = t - max(3 * window, _PATTERN_HISTORY_US)  # the three bins, census_pattern's history
+    left, right = seq.events("left", start, t), seq.events("right", start, t)
+    seed, conf = classical_hints(left, right, t, window, method="census_pattern", max_disp=96, f_mod=f_mod)
+    answers = [predict(left, right, model=net, times_us=[t], window_us=window, hints=seed[None],
+                       hint_confidence=conf[None])[0]]
+    answers += [predict(left, right, model=peer, times_us=[t], window_us=window)[0] for peer in peers.values()]
+    return LabelAnswers(t, seq.disparity(i), seed, left, answers)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--f-mod", type=float, default=60.0, help="projector modulation (Hz)")
+    args = parse_network_arguments(parser, argv)
+    net, peers = networks(args)
     for folder in args.sequences:
         seq = open_sequence(folder)
-        window = int(np.median(np.diff(seq.label_times_us)))
         errors = [[] for _ in BANDS[:-1]]
         peer_errors = {name: [[] for _ in BANDS[:-1]] for name in peers}
         signed = []
         for i in range(max(0, len(seq) - args.labels), len(seq)):
-            t = int(seq.label_times_us[i])
-            gt = seq.disparity(i)
-            start = t - max(3 * window, _PATTERN_HISTORY_US)  # the three bins, census_pattern's history
-            left, right = seq.events("left", start, t), seq.events("right", start, t)
-            seed, conf = classical_hints(left, right, t, window, method="census_pattern", max_disp=96, f_mod=args.f_mod)
-            d = predict(left, right, model=net, times_us=[t], window_us=window, hints=seed[None],
-                        hint_confidence=conf[None])[0]
+            label = answers_at(seq, i, net, peers, f_mod=args.f_mod)
+            gt, seed, d = label.gt, label.seed, label.answers[0]
             distance = ndimage.distance_transform_edt(~np.isfinite(seed))
             valid = np.isfinite(gt) & (gt > 0)
             signed.append((d - gt)[valid])
-            answers = [(d, errors)] + [(predict(left, right, model=peer, times_us=[t], window_us=window)[0],
-                                        peer_errors[name]) for name, peer in peers.items()]
+            answers = [(d, errors)] + [(a, peer_errors[name]) for name, a in zip(peers, label.answers[1:])]
             for k, (lo, hi) in enumerate(zip(BANDS[:-1], BANDS[1:])):
                 in_band = valid & (distance >= lo) & (distance < hi)
                 for answer, table in answers:

@@ -28,16 +28,12 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
+from seeded_by_seed_distance import answers_at, networks, parse_network_arguments
 
-from hybridstereo import cpu_info
 from hybridstereo.io.dataset import open_sequence
-from hybridstereo.learned import classical_hints, load_network, predict, prepare_for_inference
 from hybridstereo.representations import paper_image
 from hybridstereo.sim import UNSEEN_SCENES, SimulationSettings, Simulator, unseen_scene, unseen_settings
 
-#: census_pattern demodulates over the last 0.5 s (``classical.pattern_sgm``).
-_PATTERN_HISTORY_US = 500_000
 #: A surface is "lit" when this share of its pixels sees the dots at ≥ 2× the contrast threshold. On the
 #: indoor test scenes the back wall and floor have ≤ 0.02 %, every object ≥ 1.6 %: the cut sits in the gap.
 LIT_SHARE = 1e-3
@@ -61,16 +57,8 @@ def rebuild(folder: str, meta: dict):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("sequences", nargs="+", help="simulated sequence folders (meta.json with settings)")
-    parser.add_argument("--weights", default=None, help="seeded network weights (default: shipped)")
-    parser.add_argument("--labels", type=int, default=8)
-    parser.add_argument("--peers", nargs="*", default=[], help="plain networks scored on the same surfaces")
-    parser.add_argument("--threads", type=int, default=1)
-    args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
-    print(f"# CPU: {cpu_info().describe()}")
-    net = prepare_for_inference(load_network("activeeventnet_plus_seeded", args.weights))
-    peers = {name: prepare_for_inference(load_network(name)) for name in args.peers}
+    args = parse_network_arguments(parser, argv)
+    net, peers = networks(args)
     methods = ["seeded"] + list(peers)
     for folder in args.sequences:
         meta = json.loads((Path(folder) / "meta.json").read_text())
@@ -82,22 +70,15 @@ def main(argv=None):
         window = int(np.median(np.diff(seq.label_times_us)))
         stats: dict[int, dict] = {}
         for i in range(max(0, len(seq) - args.labels), len(seq)):
-            t = int(seq.label_times_us[i])
-            gt = seq.disparity(i)
+            label = answers_at(seq, i, net, peers, f_mod=settings.projector.f_mod_hz)
+            t, gt, seed, answers = label.t_us, label.gt, label.seed, label.answers
             view = source.sample(t * 1e-6)
             _, rendered = source.ground_truth(t * 1e-6, view)
             both = np.isfinite(gt) & np.isfinite(rendered)
             if not np.allclose(gt[both], rendered[both], rtol=0, atol=1 / 256):  # stored in 1/256 px
                 raise SystemExit(f"{folder}: label {i}: the rebuilt scene's disparity differs from the "
                                  "recording's (a scene not built from its settings?)")
-            start = t - max(3 * window, _PATTERN_HISTORY_US)
-            left, right = seq.events("left", start, t), seq.events("right", start, t)
-            seed, conf = classical_hints(left, right, t, window, method="census_pattern", max_disp=96,
-                                         f_mod=settings.projector.f_mod_hz)
-            answers = [predict(left, right, model=net, times_us=[t], window_us=window, hints=seed[None],
-                               hint_confidence=conf[None])[0]]
-            answers += [predict(left, right, model=peer, times_us=[t], window_us=window)[0] for peer in peers.values()]
-            image = paper_image(left, times_us=[t], window_us=window, normalize=False)[0]
+            image = paper_image(label.left, times_us=[t], window_us=window, normalize=False)[0]
             marked = ~np.all(image == 1.0, axis=0)  # the plain networks' input: white = no event in the bin
             contrast = np.log1p(view.projector[0] / np.maximum(view.ambient[0], 1e-9))
             surface = view.object_id[0]
