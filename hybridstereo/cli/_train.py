@@ -62,6 +62,8 @@ def register(subparsers):
     p.add_argument("--curriculum", type=non_negative_float, default=0.0,
                    help="fraction of each batch from random-dot scenes rendered as event images (1: only those)")
     p.add_argument("--ema-decay", type=non_negative_float, default=0.999)
+    p.add_argument("--bn-batches", type=non_negative_int, default=8,
+                   help="training batches the validated weights' BatchNorm statistics are re-estimated on (0: none)")
     p.add_argument("--init", choices=["identity", "default"], default="identity",
                    help="initial weights of a new run: identity (untrained = winner-take-all on the cost volume) "
                         "or PyTorch's default (the paper's; runs saved before identity init need it to resume)")
@@ -106,7 +108,8 @@ def run(args) -> int:
     frame_rate = args.frame_rate if args.frame_rate is not None else (0.0 if modality == "events" else 15.0)
     make = TrainSettings.paper_recipe if args.recipe == "paper" else TrainSettings
     extra = {} if args.recipe == "paper" else dict(warmup_steps=args.warmup_steps, curriculum=args.curriculum,
-                                                      ema_decay=args.ema_decay, init=args.init,
+                                                      ema_decay=args.ema_decay, bn_batches=args.bn_batches,
+                                                      init=args.init,
                                                       temporal_residual=args.temporal_residual,
                                                       seed_method=args.seed_method, refine_width=args.refine_width,
                                                       band_px=args.band_px)
