@@ -7,8 +7,9 @@ Run (after a seeded run with ``--seed-method census_pattern`` has cached its val
 
 The same fixed frames as training's validation (200 evenly spaced frames of the cache's val split, full
 frames, the cached census_pattern seeds); per-frame dense EPE over finite ``0 < gt < 96``, averaged per
-condition. Training's single validation number mixes the two: with the projector off census_pattern
-answers (almost) nothing and the network has only its own coarse correlation, so those frames dominate it.
+condition, then over all frames (training's validation number). That number mixes the two: with the
+projector off census_pattern answers (almost) nothing and the network has only its own coarse
+correlation, so those frames dominate it.
 """
 
 from __future__ import annotations
@@ -66,6 +67,9 @@ def main(argv=None):
     for condition, by_method in errors.items():
         for name, values in by_method.items():
             print(f"| {condition} | {name} | {len(values)} | {np.mean(values):.3f} |")
+    for name in nets:  # training's validation number: the mean over every frame
+        values = [v for by_method in errors.values() for v in by_method[name]]
+        print(f"| all | {name} | {len(values)} | {np.mean(values):.3f} |")
 
 
 if __name__ == "__main__":
