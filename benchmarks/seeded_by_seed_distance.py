@@ -64,10 +64,14 @@ class LabelAnswers:
     answers: list
 
 
-def answers_at(seq, i: int, net, peers: dict, *, f_mod: float) -> LabelAnswers:
-    """Label ``i`` of ``seq``: census_pattern at ``f_mod`` (as ``predict`` seeds itself), the seeded network on
-    that seed, and each peer on the same events."""
-    window = int(np.median(np.diff(seq.label_times_us)))
+def label_window_us(seq) -> int:
+    """A sequence's bin length (µs): its median label spacing."""
+    return int(np.median(np.diff(seq.label_times_us)))
+
+
+def answers_at(seq, i: int, net, peers: dict, *, window: int, f_mod: float) -> LabelAnswers:
+    """Label ``i`` of ``seq`` with bins of ``window`` µs: census_pattern at ``f_mod`` (as ``predict`` seeds itself),
+    the seeded network on that seed, and each peer on the same events."""
     t = int(seq.label_times_us[i])
     start = t - max(3 * window, _PATTERN_HISTORY_US)  # the three bins, census_pattern's history
     left, right = seq.events("left", start, t), seq.events("right", start, t)
@@ -85,11 +89,12 @@ def main(argv=None):
     net, peers = networks(args)
     for folder in args.sequences:
         seq = open_sequence(folder)
+        window = label_window_us(seq)
         errors = [[] for _ in BANDS[:-1]]
         peer_errors = {name: [[] for _ in BANDS[:-1]] for name in peers}
         signed = []
         for i in range(max(0, len(seq) - args.labels), len(seq)):
-            label = answers_at(seq, i, net, peers, f_mod=args.f_mod)
+            label = answers_at(seq, i, net, peers, window=window, f_mod=args.f_mod)
             gt, seed, d = label.gt, label.seed, label.answers[0]
             distance = ndimage.distance_transform_edt(~np.isfinite(seed))
             valid = np.isfinite(gt) & (gt > 0)

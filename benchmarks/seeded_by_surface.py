@@ -28,7 +28,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from seeded_by_seed_distance import answers_at, networks, parse_network_arguments
+from seeded_by_seed_distance import answers_at, label_window_us, networks, parse_network_arguments
 
 from hybridstereo.io.dataset import open_sequence
 from hybridstereo.representations import paper_image
@@ -67,10 +67,10 @@ def main(argv=None):
             raise SystemExit(f"{folder}: a distorted rig's raw pixels are not the rectified ones; use a rectified recording")
         threshold = settings.camera.contrast_threshold
         seq = open_sequence(folder)
-        window = int(np.median(np.diff(seq.label_times_us)))
+        window = label_window_us(seq)
         stats: dict[int, dict] = {}
         for i in range(max(0, len(seq) - args.labels), len(seq)):
-            label = answers_at(seq, i, net, peers, f_mod=settings.projector.f_mod_hz)
+            label = answers_at(seq, i, net, peers, window=window, f_mod=settings.projector.f_mod_hz)
             t, gt, seed, answers = label.t_us, label.gt, label.seed, label.answers
             view = source.sample(t * 1e-6)
             _, rendered = source.ground_truth(t * 1e-6, view)
@@ -84,15 +84,16 @@ def main(argv=None):
             surface = view.object_id[0]
             valid = np.isfinite(gt) & (gt > 0)
             for k in np.unique(surface[valid]):
-                on = valid & (surface == k)
+                whole = surface == k
+                on = valid & whole
                 s = stats.setdefault(int(k), {"n": 0, "seeded_px": 0, "contrast": [], "bright": [],
                                               "depth_m": [], "marked": 0, "err": np.zeros(len(methods))})
                 s["n"] += int(on.sum())
                 s["seeded_px"] += int(np.isfinite(seed[on]).sum())
                 s["marked"] += int(marked[on].sum())
-                s["contrast"].append(float(np.percentile(contrast[surface == k], 99)))
+                s["contrast"].append(float(np.percentile(contrast[whole], 99)))
                 s["depth_m"].append(float(np.nanmedian(view.depth_m[0][on])))
-                s["bright"].append(float(np.mean(contrast[surface == k] >= 2 * threshold)))
+                s["bright"].append(float(np.mean(contrast[whole] >= 2 * threshold)))
                 s["err"] += [np.abs(a - gt)[on].sum() for a in answers]
         total_n = sum(s["n"] for s in stats.values())
         total_err = sum(s["err"][0] for s in stats.values())
