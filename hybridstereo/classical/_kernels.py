@@ -1163,24 +1163,70 @@ def leaky_integrate_kernel(x, y, t, p, log_state, t_state, log_frame, alpha_per_
 
 
 # ----------------------------------------------------------------------------- demodulation
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a·b + c`` with a single rounding (LLVM ``fma``; a libm call where the CPU has no FMA unit)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()] * 3)
+        return builder.call(cgutils.get_or_insert_function(builder.module, fnty, "llvm.fma.f64"), args)
+
+    return sig, codegen
+
+
+@nb.njit(inline="always")
+def _mod_period(t, period, inv_period):
+    """``t % period`` (float64, Python / NumPy semantics) bit for bit, without libm's slow ``fmod``.
+
+    For t >= 0 the remainder ``t − n·period`` of the true quotient n is exactly representable, so one
+    fused multiply-add gives it exactly; n from ``floor(t / period)`` is corrected where it is one off.
+    Negative t take the operator.
+    """
+    if t < 0.0:
+        return t % period
+    n = np.floor(t * inv_period)
+    r = _fma(-n, period, t)
+    if r < 0.0:
+        r = _fma(-(n - 1.0), period, t)
+    elif r >= period:
+        r = _fma(-(n + 1.0), period, t)
+    return r
+
+
+@nb.njit(inline="always")
+def _mod_two_pi(theta, two_pi):
+    """``theta % two_pi`` bit for bit: within one turn of [0, 2π) the remainder is one exact step."""
+    if 0.0 <= theta < two_pi:
+        return theta
+    if -two_pi < theta < 0.0:
+        return theta + two_pi  # fmod is theta itself; the sign fix adds the divisor (one rounding, as here)
+    if two_pi <= theta < 2.0 * two_pi:
+        return theta - two_pi  # exact (Sterbenz), as fmod
+    return theta % two_pi
+
+
 @nb.njit(parallel=True, cache=True)
 def edge_phase_histogram(t_us, p, period_us, phase, bins, chunks=1):
     """Counts ``[bins]`` of each event's phase relative to its edge, θ = 2π·(t mod T)/T − phase − π·(1 − p), mod 2π.
 
     ON events are compared with the rising edge (0), OFF events with the falling one (π); the same
-    float64 operations, in the same order, as the NumPy form in ``_pattern._edge_phase``. The events are
-    split into ``chunks`` contiguous parts (at least 1), run in parallel, each with its own counts (integers:
-    the sum is exact, whatever ``chunks``).
+    float64 values as the NumPy form in ``_pattern._edge_phase`` (its two remainders computed exactly
+    without ``fmod``: :func:`_mod_period`, :func:`_mod_two_pi`). The events are split into ``chunks``
+    contiguous parts (at least 1), run in parallel, each with its own counts (integers: the sum is
+    exact, whatever ``chunks``).
     """
     two_pi = 2.0 * np.pi
     per_bin = bins / two_pi
+    inv_period = 1.0 / period_us
     n = t_us.shape[0]
     chunks = max(1, min(chunks, n))
     partial = np.zeros((chunks, bins))
     for c in nb.prange(chunks):
         for i in range(c * n // chunks, (c + 1) * n // chunks):
-            theta = two_pi * ((np.float64(t_us[i]) % period_us) / period_us) - phase - np.pi * (1.0 - np.float64(p[i]))
-            theta = theta % two_pi
+            remainder = _mod_period(np.float64(t_us[i]), period_us, inv_period)
+            theta = two_pi * (remainder / period_us) - phase - np.pi * (1.0 - np.float64(p[i]))
+            theta = _mod_two_pi(theta, two_pi)
             partial[c, min(np.int64(theta * per_bin), bins - 1)] += 1.0
     return partial.sum(axis=0)
 

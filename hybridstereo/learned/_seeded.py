@@ -48,6 +48,7 @@ from ._cost_volume import CostVolume
 from ._errors import ModelSettingsError
 from ._inference import cat_channels
 from ._models import _settings
+from ._narrow import narrow_refinement, refinement_width
 from ._settings import ActiveEventNetPlusSeededSettings
 from ._temporal import TemporalFusion
 
@@ -198,6 +199,13 @@ class ActiveEventNetPlusSeeded(nn.Module):
         self.temporal = TemporalFusion(band_channels, s.hidden, cell=s.temporal_cell)
         aux = 6  # band offset, centre − fill, seed validity, confidence, distance, fill (all pooled)
         self.refine = _SeedUNet(s.in_channels, band_channels + s.feature_channels + aux, width=s.refine_width)
+
+    def adapt_weights(self, tensors: dict) -> dict:
+        """``tensors`` of a seeded network with a refinement at least as wide as this one's, narrowed to it
+        (:func:`narrow_refinement`); other tensors pass unchanged (``transfer_weights`` calls this)."""
+        if "refine.enc1.0.weight" in tensors and refinement_width(tensors) > self.settings.refine_width:
+            return narrow_refinement(tensors, self.settings.refine_width)
+        return tensors
 
     def _check(self, left, right, seed, seed_confidence):
         for name, x in (("left", left), ("right", right)):

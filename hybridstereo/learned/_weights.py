@@ -117,9 +117,13 @@ def transfer_weights(path, model: torch.nn.Module) -> list[str]:
     """Copy into ``model`` every tensor of a weights file whose name and shape match; returns the names left
     as they were (e.g. ActiveEventNet+ started from ActiveEventNet: all but the temporal cell transfer).
 
-    Raises :class:`WeightsError` when nothing matches (a file of an unrelated network).
+    A model with an ``adapt_weights(tensors)`` method first adapts the file's tensors to itself (the seeded
+    network narrows a wider refinement: :func:`._narrow.narrow_refinement`). Raises :class:`WeightsError`
+    when nothing matches (a file of an unrelated network).
     """
     tensors, meta = read_weights(path)
+    if hasattr(model, "adapt_weights"):
+        tensors = model.adapt_weights(tensors)
     state = model.state_dict()
     shared = {k: v for k, v in tensors.items() if k in state and state[k].shape == v.shape}
     if not shared:

@@ -66,6 +66,23 @@ def test_edge_phase_histogram_chunked_counts_equal_the_numpy_form():
                                       expected)
 
 
+def test_edge_phase_histogram_is_exact_on_long_clocks_and_at_period_boundaries():
+    # timestamps up to ~11.6 days (1e12 µs), many on or next to multiples of the period, phases beyond ±π
+    rng = np.random.default_rng(11)
+    for f in (60.0, 59.94, 1000.0 / 3.0):
+        period = 1e6 / f
+        k = rng.integers(0, int(1e12 / period), 20_000)
+        on_edges = np.round(k * period).astype(np.int64) + rng.integers(-1, 2, k.size)
+        t = np.sort(np.concatenate([on_edges, rng.integers(0, 10**12, 20_000)]))
+        p = rng.integers(0, 2, t.size)
+        stream = EventStream.from_arrays(x=np.zeros(t.size, np.int64), y=np.zeros(t.size, np.int64), t=t, p=p,
+                                         width=4, height=4)
+        for phase in (0.0, 0.7, -3.0, 7.5):
+            theta = np.mod(_edge_phase(stream, f, phase), 2 * np.pi)
+            expected = np.bincount(np.minimum((theta * (256 / (2 * np.pi))).astype(np.int64), 255), minlength=256)
+            np.testing.assert_array_equal(K.edge_phase_histogram(t, p, period, phase, 256, 2), expected)
+
+
 def test_estimate_modulation_frequency_and_phase(small_pair):
     f, phase = estimate_modulation(small_pair[0])
     assert f == pytest.approx(73.0, abs=0.05)  # not an odd harmonic (219 Hz, 365 Hz …)
