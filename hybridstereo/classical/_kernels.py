@@ -1234,13 +1234,15 @@ def edge_phase_histogram(t_us, p, period_us, phase, bins, chunks=1):
 _LOCK_IN_BLOCK_US = 1024  # µs per block of lock_in_kernel's two-level phase table
 
 
-@nb.njit(cache=True)
-def lock_in_kernel(t_us, p, period_us):
+@nb.njit(parallel=True, cache=True)
+def lock_in_kernel(t_us, p, period_us, chunks=1):
     """``Σ s_k·cos θ_k`` and ``Σ s_k·sin θ_k`` with θ = 2π·(t mod T)/T and s = ±1 (ON/OFF).
 
     Exact without a cosine per event: with t = t_min + 1024·b + r, e^{iθ} = e^{iω(t_min + 1024·b)}·e^{iωr}.
     Each event adds its table entry e^{iωr} (r < 1024 µs) to its block b; the blocks are then rotated
-    by their own phase and summed (float64 throughout: 1e-12 relative to the per-event cosines).
+    by their own phase and summed (float64 throughout: 1e-12 relative to the per-event cosines). Time-sorted
+    events are split into ``chunks`` parts at block boundaries, run in parallel: each block is still summed
+    by one thread in event order, so the result is the same bit for bit whatever ``chunks``.
     """
     n = t_us.shape[0]
     if n == 0:
@@ -1248,9 +1250,12 @@ def lock_in_kernel(t_us, p, period_us):
     scale = 2.0 * np.pi / period_us
     t_min = t_us[0]
     t_max = t_us[0]
+    ordered = True
     for i in range(n):
         t_min = min(t_min, t_us[i])
         t_max = max(t_max, t_us[i])
+        if i > 0 and t_us[i] < t_us[i - 1]:
+            ordered = False
     block = _LOCK_IN_BLOCK_US
     cos_r = np.empty(block)
     sin_r = np.empty(block)
@@ -1261,16 +1266,26 @@ def lock_in_kernel(t_us, p, period_us):
     blocks = (t_max - t_min) // block + 1
     re_b = np.zeros(blocks)
     im_b = np.zeros(blocks)
-    for i in range(n):
-        dt = t_us[i] - t_min
-        b = dt // block
-        r = dt - b * block
-        if p[i]:
-            re_b[b] += cos_r[r]
-            im_b[b] += sin_r[r]
-        else:
-            re_b[b] -= cos_r[r]
-            im_b[b] -= sin_r[r]
+    parts = max(1, min(chunks, n)) if ordered else 1
+    bounds = np.empty(parts + 1, np.int64)
+    bounds[0] = 0
+    bounds[parts] = n
+    for c in range(1, parts):  # move each split forward to the first event of a new block
+        i = max(c * n // parts, bounds[c - 1])
+        while 0 < i < n and (t_us[i] - t_min) // block == (t_us[i - 1] - t_min) // block:
+            i += 1
+        bounds[c] = i
+    for c in nb.prange(parts):
+        for i in range(bounds[c], bounds[c + 1]):
+            dt = t_us[i] - t_min
+            b = dt // block
+            r = dt - b * block
+            if p[i]:
+                re_b[b] += cos_r[r]
+                im_b[b] += sin_r[r]
+            else:
+                re_b[b] -= cos_r[r]
+                im_b[b] -= sin_r[r]
     re = 0.0
     im = 0.0
     for b in range(blocks):

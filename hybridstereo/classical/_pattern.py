@@ -10,6 +10,8 @@ times t with ``2π·f_mod·t − phase ≡ 0 (mod 2π)``, t in seconds on the ca
 
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 
@@ -46,7 +48,8 @@ def lock_in(stream: EventStream, f_mod_hz: float) -> complex:
     f = check_float("f_mod_hz", f_mod_hz, minimum=0.0, open_min=True)
     if len(stream) == 0:
         return 0j
-    re, im = K.lock_in_kernel(stream.t, stream.p, 1e6 / f)
+    chunks = min(numba.get_num_threads(), len(stream) // 65536)  # one part per thread, each >= 64 k events
+    re, im = K.lock_in_kernel(stream.t, stream.p, 1e6 / f, chunks)
     return complex(re, -im)
 
 
@@ -178,6 +181,14 @@ _PHASE_BINS = 256
 _MIN_SIGMAS = 5.0  # significance a best score needs over events at random phases
 
 
+@functools.lru_cache(maxsize=64)
+def _histogram_kernel(sharpness: float) -> np.ndarray:
+    """:func:`_kernel_weights` at the centres of :func:`choose_sharpness`' phase bins (cached per κ, read-only)."""
+    g = _kernel_weights((np.arange(_PHASE_BINS) + 0.5) * (TWO_PI / _PHASE_BINS), sharpness)
+    g.flags.writeable = False
+    return g
+
+
 def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
                      candidates=SHARPNESS_GRID, min_score: float = 0.1) -> float:
     """Phase-kernel concentration κ with the best per-event signal-to-noise on ``events``.
@@ -222,10 +233,9 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
     chunks = min(numba.get_num_threads(), len(events) // 65536)  # one part per thread, each >= 64 k events
     counts = K.edge_phase_histogram(events.t, events.p, 1e6 / f, check_float("phase", phase, minimum=-1e9),
                                     _PHASE_BINS, chunks)
-    centres = (np.arange(_PHASE_BINS) + 0.5) * (TWO_PI / _PHASE_BINS)
     scores = []
     for k in grid:
-        g = _kernel_weights(centres, k)
+        g = _histogram_kernel(k)
         scores.append(counts @ g / np.sqrt(counts.sum() * (counts @ (g * g))))
     best = int(np.argmax(scores))
     # for events at random phases a score is ~N(0, 1/N): ask for 5 sigma as well as the floor

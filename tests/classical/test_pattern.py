@@ -43,6 +43,18 @@ def test_lock_in_is_exact_for_unsorted_far_timestamps():
         assert abs(complex(re, -im) - z_ref) < 1e-9 * t.size  # relative to the largest possible |Z|
 
 
+def test_lock_in_kernel_in_parallel_parts_is_bit_identical():
+    rng = np.random.default_rng(6)
+    t = np.sort(rng.integers(10**9, 10**9 + 2_000_000, 500_000))
+    p = rng.integers(0, 2, t.size)
+    for period in (1e6 / 60.0, 1e6 / 997.3):
+        serial = K.lock_in_kernel(t, p, period, 1)
+        for chunks in (2, 3, 8):
+            assert K.lock_in_kernel(t, p, period, chunks) == serial
+    shuffled = rng.permutation(t)  # unsorted: one part, the serial sums in the stream's order
+    assert K.lock_in_kernel(shuffled, p, 1e6 / 60.0, 4) == K.lock_in_kernel(shuffled, p, 1e6 / 60.0, 1)
+
+
 def test_edge_phase_histogram_counts_as_the_numpy_form(small_pair):
     left = small_pair[0]
     for f, phase in ((73.0, 0.3), (60.0, -2.0)):
