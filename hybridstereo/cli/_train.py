@@ -75,7 +75,8 @@ def register(subparsers):
                         "answers, precomputed once per cached sample (curriculum scenes keep simulated seeds)")
     p.add_argument("--refine-width", type=positive_int, default=32,
                    help="activeeventnet_plus_seeded: channels of its full-resolution refinement (default 32; "
-                        "fewer is faster)")
+                        "fewer is faster; --init-weights of a wider one narrows its refinement to the channels "
+                        "that matter most)")
     p.add_argument("--band-px", type=positive_int, default=4,
                    help="activeeventnet_plus_seeded: half-width of the band searched around the seed (px; default 4)")
     p.add_argument("--crop-schedule", type=_crop_schedule, default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")

@@ -510,7 +510,8 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     init_weights : path, optional
         Fine-tuning: a weights file (:func:`~hybridstereo.learned.save_weights`) a *new* run starts from
         (fresh optimiser, step 0): every tensor whose name and shape match is copied (so ActiveEventNet+
-        starts from ActiveEventNet's weights with only its temporal cell new). Ignored when ``out_dir``
+        starts from ActiveEventNet's weights with only its temporal cell new; a seeded network's refinement
+        narrower than the file's is narrowed to it, :mod:`._narrow`). Ignored when ``out_dir``
         holds a checkpoint (the checkpoint is resumed); the path and the tensors left at their
         initialisation are recorded in ``out_dir/init_weights.txt``.
     """
