@@ -20,13 +20,14 @@ each variant as ``DIR/<model>_bn<B>_s<seed>.safetensors``.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
 import torch
 
 from hybridstereo import cpu_info
-from hybridstereo.learned import load_network, save_weights
+from hybridstereo.learned import load_network, read_weights, save_weights, shipped_weights_path
 from hybridstereo.learned.training import (CachedSeeds, CachedSplit, CurriculumSettings, StepBatches, TrainSettings,
                                            evaluate_samples, recalibrate_batchnorm, seed_folder, validation_samples)
 
@@ -77,6 +78,7 @@ def main(argv=None):
     print("|---|---|---|---|---|")
     start = time.perf_counter()
     shipped = load_network(args.model, args.weights)
+    source_metadata = read_weights(args.weights or shipped_weights_path(args.model))[1]
     print(f"| as stored | – | – | {evaluate_samples(shipped, validation, settings, 'cpu'):.4f} "
           f"| {time.perf_counter() - start:.0f} |", flush=True)
     for n in args.batches:
@@ -90,9 +92,13 @@ def main(argv=None):
             recalibrate_batchnorm(net, (batches[j] for j in range(n)), forward)
             epe = evaluate_samples(net, validation, settings, "cpu")
             print(f"| re-estimated | {n} | {seed} | {epe:.4f} | {time.perf_counter() - start:.0f} |", flush=True)
-            if args.save:
-                Path(args.save).mkdir(parents=True, exist_ok=True)
-                save_weights(net, Path(args.save) / f"{args.model}_bn{n}_s{seed}.safetensors")
+            if args.save:  # the source's metadata (training settings, step) kept, the re-estimation added
+                provenance = {k: v for k, v in source_metadata.items() if k not in ("format", "model", "settings")}
+                provenance.update(val_epe=f"{epe:.4f}", batchnorm=json.dumps(
+                    {"batches": n, "batch_seed": seed, "curriculum": args.curriculum, "crop": list(args.crop),
+                     "train_cache": str(args.train_cache), "val_cache": str(args.val_cache),
+                     "val_samples": len(validation)}))
+                save_weights(net, Path(args.save) / f"{args.model}_bn{n}_s{seed}.safetensors", metadata=provenance)
 
 
 if __name__ == "__main__":
