@@ -33,6 +33,7 @@ _LAYERS = {
     "residual": (None, "head", ("d1",)),
     "confidence": (None, "head", ("d1",)),
 }
+_GROUPS = ("a1", "e1", "a2", "e2", "a4", "s4", "x4", "d2", "d1")  # the narrowable channel groups
 _FULL_WIDTH_GROUPS = ("a1", "e1", "d1")  # w channels; every other group has 2w
 _BATCHNORM_FIELDS = ("weight", "bias", "running_mean", "running_var")
 
@@ -46,8 +47,7 @@ def refinement_width(tensors: dict, prefix: str = "refine.") -> int:
 
 
 def _group_sizes(width: int) -> dict:
-    return {g: (width if g in _FULL_WIDTH_GROUPS else 2 * width) for g in ("a1", "e1", "a2", "e2", "a4", "s4", "x4",
-                                                                        "d2", "d1")}
+    return {g: (width if g in _FULL_WIDTH_GROUPS else 2 * width) for g in _GROUPS}
 
 
 def _importance(tensors: dict, prefix: str, width: int) -> dict:
@@ -62,7 +62,7 @@ def _importance(tensors: dict, prefix: str, width: int) -> dict:
                                 else weight.flatten(1).norm(dim=1))
         start = 0
         for group in in_groups:
-            count = sizes.get(group, weight.shape[1] if len(in_groups) == 1 else 0)
+            count = sizes.get(group, weight.shape[1])  # a fixed-size input is a layer's only input
             if group in read:
                 read[group] += weight[:, start:start + count].transpose(0, 1).flatten(1).norm(dim=1)
             start += count
