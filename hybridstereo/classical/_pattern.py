@@ -34,6 +34,11 @@ def _signed(stream: EventStream) -> np.ndarray:
     return stream.p.astype(np.float64) * 2.0 - 1.0
 
 
+def _event_parts(n: int) -> int:
+    """Parallel parts for a per-event demodulation kernel: one per Numba thread, each of at least 64 k events."""
+    return min(numba.get_num_threads(), n // 65536)
+
+
 def _phase_of(t_us: np.ndarray, f_hz: float) -> np.ndarray:
     """Modulation phase ``2π·f·t`` (rad, in [0, 2π)) of µs timestamps, exact for large t."""
     period_us = 1e6 / f_hz
@@ -48,8 +53,7 @@ def lock_in(stream: EventStream, f_mod_hz: float) -> complex:
     f = check_float("f_mod_hz", f_mod_hz, minimum=0.0, open_min=True)
     if len(stream) == 0:
         return 0j
-    chunks = min(numba.get_num_threads(), len(stream) // 65536)  # one part per thread, each >= 64 k events
-    re, im = K.lock_in_kernel(stream.t, stream.p, 1e6 / f, chunks)
+    re, im = K.lock_in_kernel(stream.t, stream.p, 1e6 / f, _event_parts(len(stream)))
     return complex(re, -im)
 
 
@@ -230,9 +234,8 @@ def choose_sharpness(events: EventStream, f_mod_hz: float, phase: float, *,
     floor = check_float("min_score", min_score, minimum=0.0)
     if len(events) == 0:
         return DEFAULT_SHARPNESS
-    chunks = min(numba.get_num_threads(), len(events) // 65536)  # one part per thread, each >= 64 k events
     counts = K.edge_phase_histogram(events.t, events.p, 1e6 / f, check_float("phase", phase, minimum=-1e9),
-                                    _PHASE_BINS, chunks)
+                                    _PHASE_BINS, _event_parts(len(events)))
     scores = []
     for k in grid:
         g = _histogram_kernel(k)
