@@ -79,6 +79,11 @@ def register(subparsers):
                         "that matter most)")
     p.add_argument("--band-px", type=positive_int, default=4,
                    help="activeeventnet_plus_seeded: half-width of the band searched around the seed (px; default 4)")
+    p.add_argument("--teacher", default=None, metavar="FILE",
+                   help="activeeventnet_plus_seeded: also pull the answers toward this trained seeded network's "
+                        "(distillation; e.g. a narrow --refine-width from the shipped width-32 file)")
+    p.add_argument("--distill-weight", type=non_negative_float, default=1.0,
+                   help="weight of the distillation term beside the ground-truth terms (with --teacher; default 1)")
     p.add_argument("--crop-schedule", type=_crop_schedule, default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")
@@ -113,7 +118,8 @@ def run(args) -> int:
                                                       init=args.init,
                                                       temporal_residual=args.temporal_residual,
                                                       seed_method=args.seed_method, refine_width=args.refine_width,
-                                                      band_px=args.band_px)
+                                                      band_px=args.band_px, teacher=args.teacher,
+                                                      distill_weight=args.distill_weight)
     settings = make(
         model=args.model, modality=modality, frame_rate_hz=frame_rate, max_disp=args.max_disp,
         cost_volume=args.cost_volume, conv=args.conv,

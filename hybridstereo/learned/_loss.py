@@ -1,4 +1,5 @@
-"""Training losses: the paper's stage-weighted SmoothL1 over valid ground truth, and the seeded network's."""
+"""Training losses: the paper's stage-weighted SmoothL1 over valid ground truth, the seeded network's, and
+distillation from a teacher network's answer."""
 
 from __future__ import annotations
 
@@ -15,7 +16,6 @@ def paper_loss(predictions, gt, *, max_disp: int, weights=(0.5, 0.5, 0.7, 1.0)):
         return zero, [0.0] * len(predictions)
     stage = [F.smooth_l1_loss(p.float()[mask], target) for p in predictions]
     return sum(w * s for w, s in zip(weights, stage)), [float(s.detach()) for s in stage]
-
 
 
 def seeded_loss(outputs, gt, *, max_disp: int, weights=(1.0, 0.2, 0.5, 0.1)):
@@ -35,3 +35,16 @@ def seeded_loss(outputs, gt, *, max_disp: int, weights=(1.0, 0.2, 0.5, 0.1)):
              F.smooth_l1_loss(band.float()[mask], target),
              F.binary_cross_entropy(confidence.float()[mask].clamp(1e-6, 1 - 1e-6), good)]
     return sum(w * t for w, t in zip(weights, terms)), [float(t.detach()) for t in terms]
+
+
+def distillation_loss(disparity, teacher, gt, *, max_disp: int):
+    """``SmoothL1(disparity, teacher)`` over the pixels the ground-truth terms read (finite ``0 < gt < max_disp``).
+
+    ``disparity``: the student's answer, ``teacher``: a trained network's answer on the same input (px; no
+    gradient), ``gt``: ``[B, H, W]`` each. The teacher also scores the pixels where it errs: the student learns
+    the function that generalised, not only the labels (Hinton et al. 2015, for regression).
+    """
+    mask = torch.isfinite(gt) & (gt > 0) & (gt < max_disp) & torch.isfinite(teacher)
+    if not mask.any():
+        return disparity.sum() * 0.0
+    return F.smooth_l1_loss(disparity.float()[mask], teacher.detach().float()[mask])

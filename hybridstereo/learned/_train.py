@@ -26,6 +26,7 @@ the events-only path (``"events+frames"``) or are left out (``"frames"``).
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import logging
 import math
@@ -44,14 +45,14 @@ from ._data import CachedSplit, decode_paper_codes, precompute_split
 from ._errors import ModelSettingsError
 from ._init import INITS, identity_init
 from ._fusion import MODALITIES, ActiveEventNetPlusFusion
-from ._loss import paper_loss, seeded_loss
+from ._loss import distillation_loss, paper_loss, seeded_loss
 from ._models import ActiveEventNet, ActiveEventNetPlus
 from ._seed_cache import SEED_METHODS, CachedSeeds, precompute_seeds, seed_folder
 from ._seeded import ActiveEventNetPlusSeeded
 from ._predict import pad_for_network
 from ._samples import StepBatches, curriculum_validation_set, seed_inputs
 from ._schedule import SCHEDULES, WeightAverage, learning_rate, recalibrate_batchnorm
-from ._weights import save_weights, transfer_weights
+from ._weights import load_weights, save_weights, transfer_weights
 
 TRAINABLE = ("activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion", "activeeventnet_plus_seeded")
 CHECKPOINT = "checkpoint.pt"
@@ -121,6 +122,12 @@ class TrainSettings:
         The seeded network: seeds drawn from the ground truth (``"simulated"``, :mod:`._seeds`) or this
         matcher's real answers, precomputed per sample (:mod:`._seed_cache`; curriculum scenes keep
         simulated seeds); validation frames get the same kind.
+    teacher : str or None
+        The seeded network: a trained seeded network's weights file whose answers the student is also pulled
+        to (distillation, :func:`~._loss.distillation_loss`; e.g. a narrow, fast network from the wide one).
+        Its SHA-256 is kept in the checkpoint: a run resumes only with the same file.
+    distill_weight : float
+        Weight of the distillation term beside the ground-truth terms (with ``teacher``).
     crop_schedule : tuple of (from_step, height, width)
         Random-crop size from each step on (multiples of 16; clipped to the frame).
     stage_weights : tuple of 4 floats
@@ -168,6 +175,8 @@ class TrainSettings:
     seed_method: str = "simulated"
     refine_width: int = 32
     band_px: int = 4
+    teacher: str | None = None
+    distill_weight: float = 1.0
     crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
     stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
     precision: str = "auto"
@@ -235,6 +244,11 @@ class TrainSettings:
             raise ModelSettingsError(f"band_px is for model='activeeventnet_plus_seeded', got {self.model!r}")
         if self.seed_method != "simulated" and not self.seeded:
             raise ModelSettingsError(f"seed_method {self.seed_method!r} is for model='activeeventnet_plus_seeded'")
+        if self.teacher is not None and not (self.seeded and isinstance(self.teacher, str) and self.teacher):
+            raise ModelSettingsError(f"teacher (a weights file) is for model='activeeventnet_plus_seeded', got "
+                                     f"teacher={self.teacher!r} with model={self.model!r}")
+        if not (isinstance(self.distill_weight, (int, float)) and self.distill_weight >= 0):
+            raise ModelSettingsError(f"distill_weight must be a number ≥ 0, got {self.distill_weight!r}")
         if self.seeded and self.representation != "paper_image":
             raise ModelSettingsError("activeeventnet_plus_seeded trains on paper images (its seeds are simulated "
                                      f"from their events), got representation {self.representation!r}")
@@ -468,6 +482,24 @@ def _real_seeds(settings: TrainSettings, dataset_root, cache, rank: int, distrib
                  for split in ("train", "val"))
 
 
+def _teacher(settings: TrainSettings, student, device):
+    """``(teacher network in eval mode without gradients, SHA-256 of its file)``, or ``(None, None)``."""
+    if settings.teacher is None:
+        return None, None
+    path = Path(settings.teacher)
+    if not path.is_file():
+        raise ModelSettingsError(f"teacher: {path} is not a file (a seeded network's weights)")
+    teacher = load_weights(path)
+    if not isinstance(teacher, ActiveEventNetPlusSeeded):
+        raise ModelSettingsError(f"teacher: {path} holds {type(teacher).__name__} weights, not a seeded network's")
+    for name in ("max_disp", "num_bins", "in_channels"):
+        if getattr(teacher.settings, name) != getattr(student.settings, name):
+            raise ModelSettingsError(f"teacher: {path} has {name}={getattr(teacher.settings, name)}, the student "
+                                     f"{getattr(student.settings, name)}")
+    teacher.to(device).eval().requires_grad_(False)
+    return teacher, hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def _trim_log(path: Path, step: int) -> None:
     """Drop rows logged after the checkpoint a run resumes from."""
     if not path.is_file():
@@ -550,11 +582,15 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     except UnsupportedPrecisionError as exc:
         raise UnsupportedPrecisionError(f"{ckpt_path}: the run started in {started} and resumes in it; {exc}; "
                                         "or start a new run (another out_dir)") from None
+    teacher, teacher_sha256 = _teacher(settings, model, device)
     if ckpt is not None:
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         if average is not None:
             average.load_state_dict(ckpt["average"])
+        if ckpt.get("teacher_sha256") != teacher_sha256:
+            raise ModelSettingsError(f"{ckpt_path}: the run started with another teacher file than {settings.teacher} "
+                                     "(its SHA-256 differs); restore that file or start a new run (another out_dir)")
         torch.set_rng_state(ckpt["torch_rng"])
         step, best, cpu_s = int(ckpt["step"]), float(ckpt["best_val_epe"]), float(ckpt.get("cpu_s", 0.0))
     elif init_weights is not None:
@@ -587,24 +623,31 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     validation = (validation_samples(val_split, settings, crop=crop_at(0), real_seeds=val_seeds)
                   if rank == 0 else None)
 
-    def forward_loss(m, batch):
+    def forward_loss(m, batch, distill=True):
         left, right, gt, _, _, frames = batch
         if settings.model == "activeeventnet":
             left, right = left[:, 0], right[:, 0]
         share = slice(rank, None, world)
         extra = {k: v[share].to(device) for k, v in frames.items()}
+        left, right, gt = left[share].to(device), right[share].to(device), gt[share].to(device)
         with autocast:
             if settings.seeded:
-                preds = m(left[share].to(device), right[share].to(device), stages="train", **extra)
-                return seeded_loss(preds, gt[share].to(device), max_disp=settings.max_disp)
-            preds = m(left[share].to(device), right[share].to(device),
-                      stages="train" if settings.coarse_stages else "all", **extra)
-        return paper_loss(preds, gt[share].to(device), max_disp=settings.max_disp, weights=settings.stage_weights)
+                preds = m(left, right, stages="train", **extra)
+                loss, terms = seeded_loss(preds, gt, max_disp=settings.max_disp)
+                if teacher is not None and distill:
+                    with torch.no_grad():
+                        taught = teacher(left, right, **extra)[0]
+                    loss = loss + settings.distill_weight * distillation_loss(preds[0], taught, gt,
+                                                                              max_disp=settings.max_disp)
+                return loss, terms
+            preds = m(left, right, stages="train" if settings.coarse_stages else "all", **extra)
+        return paper_loss(preds, gt, max_disp=settings.max_disp, weights=settings.stage_weights)
 
     def validate():
         validated = model if average is None else average.model
         if settings.bn_batches:  # fixed batches past the run's end: the same for every validation
-            recalibrate_batchnorm(validated, (batches[total + j] for j in range(settings.bn_batches)), forward_loss)
+            recalibrate_batchnorm(validated, (batches[total + j] for j in range(settings.bn_batches)),
+                                  lambda m, batch: forward_loss(m, batch, distill=False))
         return evaluate_samples(validated, validation, settings, device), validated
 
     if rank == 0:
@@ -622,6 +665,7 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
         return {"step": step, "curriculum_version": CURRICULUM_VERSION, "model": model.state_dict(),
                 "optimizer": optimizer.state_dict(),
                 "average": average.state_dict() if average is not None else {}, "best_val_epe": best,
+                "teacher_sha256": teacher_sha256,
                 "cpu_s": time.process_time() - cpu_start}
 
     try:

@@ -471,3 +471,48 @@ def test_seeded_band_width_reaches_the_network_and_its_weights(tmp_path):
     assert TrainSettings.from_json(json.dumps(old)).band_px == 4
     with pytest.raises(ModelSettingsError, match="band_px is for"):
         tiny(band_px=2)  # a network without a band
+
+
+def test_distillation_loss_known_answer():
+    from hybridstereo.learned._loss import distillation_loss
+
+    gt = torch.tensor([[[1.0, 2.0, float("nan"), 0.0, 20.0, 3.0]]])
+    teacher = torch.tensor([[[1.5, 2.0, 9.0, 9.0, 9.0, float("nan")]]])
+    student = torch.tensor([[[1.5, 4.0, 0.0, 0.0, 0.0, 0.0]]])
+    # only pixels 0 and 1 count (valid gt below max_disp, finite teacher): |e| = 0 and 2 -> (0 + 1.5) / 2
+    assert float(distillation_loss(student, teacher, gt, max_disp=16)) == pytest.approx(0.75)
+    assert float(distillation_loss(teacher.nan_to_num(), teacher, gt, max_disp=16)) == 0.0
+
+
+def test_seeded_network_distils_from_a_teacher_file_and_resumes_only_with_it(dataset, tmp_path):
+    from hybridstereo.learned import save_weights
+
+    teacher_settings = tiny(model="activeeventnet_plus_seeded", num_bins=2, refine_width=8)
+    teacher = teacher_settings.build_model()
+    torch.nn.init.normal_(teacher.refine.residual.weight, std=0.5)  # a teacher whose answer is not the filled seed
+    save_weights(teacher, tmp_path / "teacher.safetensors")
+    kwargs = dict(cache_dir=tmp_path / "cache", progress=False)
+    common = dict(model="activeeventnet_plus_seeded", num_bins=2, refine_width=4, curriculum=0.5, window_us=PERIOD_US)
+    taught = tiny(**common, teacher=str(tmp_path / "teacher.safetensors"), distill_weight=10.0)
+    assert TrainSettings.from_json(taught.to_json()) == taught
+    train(taught, dataset, tmp_path / "taught", budget_steps=2, **kwargs)
+    train(tiny(**common), dataset, tmp_path / "plain", budget_steps=2, **kwargs)
+    rows = {}
+    for name in ("taught", "plain"):
+        with open(tmp_path / name / "metrics.csv") as f:
+            rows[name] = list(csv.DictReader(f))
+    # the same batches and start: the first step's loss differs by the distillation term alone (> 0)
+    assert float(rows["taught"][0]["loss"]) > float(rows["plain"][0]["loss"])
+    assert rows["taught"][0]["loss0"] == rows["plain"][0]["loss0"]
+    ckpt = torch.load(tmp_path / "taught" / "checkpoint.pt", weights_only=True)
+    assert len(ckpt["teacher_sha256"]) == 64
+    assert train(taught, dataset, tmp_path / "taught", budget_steps=1, **kwargs)["step"] == 3
+    torch.nn.init.normal_(teacher.refine.residual.weight, std=0.5)
+    save_weights(teacher, tmp_path / "teacher.safetensors")  # the file changed under the run
+    with pytest.raises(ModelSettingsError, match="another teacher file"):
+        train(taught, dataset, tmp_path / "taught", budget_steps=1, **kwargs)
+    with pytest.raises(ModelSettingsError, match="teacher: .* has num_bins=2"):
+        train(tiny(**{**common, "num_bins": 3}, teacher=str(tmp_path / "teacher.safetensors")), dataset,
+              tmp_path / "bins", budget_steps=1, **kwargs)
+    with pytest.raises(ModelSettingsError, match="teacher .* is for model='activeeventnet_plus_seeded'"):
+        tiny(teacher=str(tmp_path / "teacher.safetensors"))
