@@ -136,9 +136,14 @@ def fuse_activations(model: torch.nn.Module) -> torch.nn.Module:
 
 
 def prepare_for_inference(model: torch.nn.Module, precision: str = "fp32") -> torch.nn.Module:
-    """All rewrites above, in place: eval mode, BatchNorm folded, activations fused, channels-last
-    layout (in fp32 as in bf16; see :func:`to_channels_last`). What :func:`~hybridstereo.learned.predict`
-    and ``hybridstereo eval`` do to a network they load themselves. ``precision`` is kept for callers
-    that pass it; every precision gets the same rewrites."""
-    return to_channels_last(fuse_activations(fold_batchnorm(model.eval())))
+    """All rewrites above, in place: eval mode, BatchNorm folded, activations fused, the modules' own
+    inference rewrites (a ``fuse_for_inference`` method, e.g. the seeded network's two heads in one
+    convolution), channels-last layout (in fp32 as in bf16; see :func:`to_channels_last`). What
+    :func:`~hybridstereo.learned.predict` and ``hybridstereo eval`` do to a network they load themselves.
+    ``precision`` is kept for callers that pass it; every precision gets the same rewrites."""
+    model = fuse_activations(fold_batchnorm(model.eval()))
+    for module in list(model.modules()):
+        if hasattr(module, "fuse_for_inference"):
+            module.fuse_for_inference()
+    return to_channels_last(model)
 

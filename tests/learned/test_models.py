@@ -254,6 +254,9 @@ def test_prepared_networks_run_channels_last_and_answer_as_before():
             n_plain = len(layouts)
             prepared = prepare_for_inference(net)(*inputs, **extra)
         hook.remove()
+        if isinstance(net, ActiveEventNetPlusSeeded):  # its two heads became one convolution: both answers hold
+            assert net.refine.heads is not None
+            torch.testing.assert_close(prepared[1], plain[1], atol=1e-4, rtol=0)
         plain, prepared = (x[0] if isinstance(x, tuple) else x for x in (plain, prepared))
         assert torch.allclose(plain, prepared, atol=1e-3), float((plain - prepared).abs().max())
         assert not any(layouts[:n_plain]) and all(layouts[n_plain:]), layouts
