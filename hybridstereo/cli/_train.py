@@ -84,6 +84,9 @@ def register(subparsers):
                         "(distillation; e.g. a narrow --refine-width from the shipped width-32 file)")
     p.add_argument("--distill-weight", type=non_negative_float, default=1.0,
                    help="weight of the distillation term beside the ground-truth terms (with --teacher; default 1)")
+    p.add_argument("--train-only", type=lambda t: tuple(x for x in t.split(",") if x), default=(), metavar="PARTS",
+                   help="comma-separated top-level parts of the network that train, the rest frozen (e.g. refine: "
+                        "the seeded network's U-Net alone); default: all")
     p.add_argument("--crop-schedule", type=_crop_schedule, default="0:128x256,2000:256x320", help="from_step:HxW,... (curriculum)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="auto (default): bf16 only on a CPU with AMX-BF16 or a bf16 CUDA device, else fp32")
@@ -119,7 +122,8 @@ def run(args) -> int:
                                                       temporal_residual=args.temporal_residual,
                                                       seed_method=args.seed_method, refine_width=args.refine_width,
                                                       band_px=args.band_px, teacher=args.teacher,
-                                                      distill_weight=args.distill_weight)
+                                                      distill_weight=args.distill_weight,
+                                                      train_only=args.train_only)
     settings = make(
         model=args.model, modality=modality, frame_rate_hz=frame_rate, max_disp=args.max_disp,
         cost_volume=args.cost_volume, conv=args.conv,

@@ -128,6 +128,10 @@ class TrainSettings:
         Its SHA-256 is kept in the checkpoint: a run resumes only with the same file.
     distill_weight : float
         Weight of the distillation term beside the ground-truth terms (with ``teacher``).
+    train_only : tuple of str
+        Names of the network's top-level parts whose parameters train (e.g. ``("refine",)``: the seeded
+        network's U-Net alone, on features it was given); empty: every parameter. The others stay as
+        initialised (``init_weights``) and take no gradient, which also saves their backward pass.
     crop_schedule : tuple of (from_step, height, width)
         Random-crop size from each step on (multiples of 16; clipped to the frame).
     stage_weights : tuple of 4 floats
@@ -177,6 +181,7 @@ class TrainSettings:
     band_px: int = 4
     teacher: str | None = None
     distill_weight: float = 1.0
+    train_only: tuple = ()
     crop_schedule: tuple = ((0, 128, 256), (2000, 256, 320))
     stage_weights: tuple = (0.5, 0.5, 0.7, 1.0)
     precision: str = "auto"
@@ -252,7 +257,11 @@ class TrainSettings:
         if self.seeded and self.representation != "paper_image":
             raise ModelSettingsError("activeeventnet_plus_seeded trains on paper images (its seeds are simulated "
                                      f"from their events), got representation {self.representation!r}")
-        self.build_model()  # validates the network settings
+        parts = {name for name, _ in self.build_model().named_children()}  # also validates the network settings
+        unknown = [name for name in self.train_only if name not in parts]
+        if unknown or not isinstance(self.train_only, tuple):
+            raise ModelSettingsError(f"train_only: {unknown or self.train_only!r} are not parts of {self.model} "
+                                     f"(its parts: {', '.join(sorted(parts))})")
 
     @classmethod
     def paper_recipe(cls, **kwargs) -> "TrainSettings":
@@ -441,10 +450,14 @@ def _same_run(saved: TrainSettings, asked: TrainSettings) -> bool:
 
 
 def _optimizer(model, settings: TrainSettings):
+    """Adam or AdamW over the parameters that train (``settings.train_only``; the others lose their gradient)."""
+    for name, p in model.named_parameters():
+        p.requires_grad_(not settings.train_only or name.split(".")[0] in settings.train_only)
+    trained = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
     if settings.optimizer == "adam":
-        return torch.optim.Adam(model.parameters(), lr=settings.lr, betas=(0.9, 0.999))
-    decay = [p for n, p in model.named_parameters() if p.ndim > 1]  # no decay on BatchNorm and biases
-    rest = [p for n, p in model.named_parameters() if p.ndim <= 1]
+        return torch.optim.Adam([p for _, p in trained], lr=settings.lr, betas=(0.9, 0.999))
+    decay = [p for n, p in trained if p.ndim > 1]  # no decay on BatchNorm and biases
+    rest = [p for n, p in trained if p.ndim <= 1]
     return torch.optim.AdamW([{"params": decay, "weight_decay": settings.weight_decay},
                               {"params": rest, "weight_decay": 0.0}], lr=settings.lr, betas=(0.9, 0.999))
 

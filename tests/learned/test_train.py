@@ -516,3 +516,18 @@ def test_seeded_network_distils_from_a_teacher_file_and_resumes_only_with_it(dat
               tmp_path / "bins", budget_steps=1, **kwargs)
     with pytest.raises(ModelSettingsError, match="teacher .* is for model='activeeventnet_plus_seeded'"):
         tiny(teacher=str(tmp_path / "teacher.safetensors"))
+
+
+def test_train_only_updates_the_named_parts_and_freezes_the_rest(dataset, tmp_path):
+    settings = tiny(model="activeeventnet_plus_seeded", num_bins=2, refine_width=4, curriculum=0.5,
+                    window_us=PERIOD_US, train_only=("refine",), ema_decay=0.0)
+    assert TrainSettings.from_json(settings.to_json()) == settings
+    start = settings.build_model().state_dict()
+    train(settings, dataset, tmp_path / "run", budget_steps=2, cache_dir=tmp_path / "cache", progress=False)
+    after = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["model"]
+    weights = [k for k in start if k.endswith("weight") and start[k].ndim > 1]
+    frozen = [k for k in weights if not k.startswith("refine.")]
+    assert frozen and all(torch.equal(after[k], start[k]) for k in frozen)
+    assert any(not torch.equal(after[k], start[k]) for k in weights if k.startswith("refine."))
+    with pytest.raises(ModelSettingsError, match="train_only: \\['decoder'\\] are not parts"):
+        tiny(model="activeeventnet_plus_seeded", train_only=("decoder",))
