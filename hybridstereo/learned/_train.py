@@ -258,9 +258,11 @@ class TrainSettings:
             raise ModelSettingsError("activeeventnet_plus_seeded trains on paper images (its seeds are simulated "
                                      f"from their events), got representation {self.representation!r}")
         parts = {name for name, _ in self.build_model().named_children()}  # also validates the network settings
+        if not isinstance(self.train_only, tuple):
+            raise ModelSettingsError(f"train_only must be a tuple of part names, got {self.train_only!r}")
         unknown = [name for name in self.train_only if name not in parts]
-        if unknown or not isinstance(self.train_only, tuple):
-            raise ModelSettingsError(f"train_only: {unknown or self.train_only!r} are not parts of {self.model} "
+        if unknown:
+            raise ModelSettingsError(f"train_only: {unknown!r} are not parts of {self.model} "
                                      f"(its parts: {', '.join(sorted(parts))})")
 
     @classmethod
@@ -449,10 +451,14 @@ def _same_run(saved: TrainSettings, asked: TrainSettings) -> bool:
     return saved == asked
 
 
-def _optimizer(model, settings: TrainSettings):
-    """Adam or AdamW over the parameters that train (``settings.train_only``; the others lose their gradient)."""
+def _freeze_untrained(model, settings: TrainSettings) -> None:
+    """Parameters outside ``settings.train_only``'s parts take no gradient (nothing frozen when it is empty)."""
     for name, p in model.named_parameters():
         p.requires_grad_(not settings.train_only or name.split(".")[0] in settings.train_only)
+
+
+def _optimizer(model, settings: TrainSettings):
+    """Adam or AdamW over the parameters that take a gradient."""
     trained = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
     if settings.optimizer == "adam":
         return torch.optim.Adam([p for _, p in trained], lr=settings.lr, betas=(0.9, 0.999))
@@ -575,6 +581,7 @@ def train(settings: TrainSettings, dataset_root, out_dir, *, cache_dir=None, bud
     train_split, val_split, cache = _caches(settings, dataset_root, cache_dir, rank, distributed)
     train_seeds, val_seeds = _real_seeds(settings, dataset_root, cache, rank, distributed)
     model = settings.build_model(train_split.channels if train_split is not None else 3).to(device)
+    _freeze_untrained(model, settings)
     optimizer = _optimizer(model, settings)
     average = WeightAverage(model, settings.ema_decay) if settings.ema_decay > 0 else None
     step, best, cpu_s = 0, math.inf, 0.0
