@@ -61,6 +61,9 @@ def register(subparsers):
     p.add_argument("--lr-milestones", type=int_list, default="10,12,14,16", help="paper recipe: epochs at which lr is halved")
     p.add_argument("--curriculum", type=non_negative_float, default=0.0,
                    help="fraction of each batch from random-dot scenes rendered as event images (1: only those)")
+    p.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True,
+                   help="augment paper-image samples: polarity swap, missed / spurious events, hot pixels, mirrored "
+                        "rig (default); --no-augment: the cached samples as stored")
     p.add_argument("--ema-decay", type=non_negative_float, default=0.999)
     p.add_argument("--bn-batches", type=non_negative_int, default=8,
                    help="training batches the validated weights' BatchNorm statistics are re-estimated on (0: none)")
@@ -118,6 +121,7 @@ def run(args) -> int:
     make = TrainSettings.paper_recipe if args.recipe == "paper" else TrainSettings
     extra = {} if args.recipe == "paper" else dict(warmup_steps=args.warmup_steps, curriculum=args.curriculum,
                                                       ema_decay=args.ema_decay, bn_batches=args.bn_batches,
+                                                      augment=args.augment,
                                                       init=args.init,
                                                       temporal_residual=args.temporal_residual,
                                                       seed_method=args.seed_method, refine_width=args.refine_width,

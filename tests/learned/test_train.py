@@ -134,10 +134,10 @@ def test_plus_trains_and_cli(dataset, tmp_path, capsys, caplog):
     rc = main(["train", "--data", str(dataset), "--out", str(out), "--model", "activeeventnet_plus",
                "--num-bins", "2", "--max-disp", "16", "--batch-size", "2", "--crop-schedule", "0:32x48",
                "--val-every", "1", "--val-samples", "1", "--budget", "1steps", "--window-us", str(PERIOD_US),
-               "--bn-batches", "3"])
+               "--bn-batches", "3", "--no-augment"])
     assert rc == 0
     saved = json.loads((out / "settings.json").read_text())
-    assert saved["model"] == "activeeventnet_plus" and saved["bn_batches"] == 3
+    assert saved["model"] == "activeeventnet_plus" and saved["bn_batches"] == 3 and saved["augment"] is False
     assert (out / "best.safetensors").is_file()
     assert f"best weights: {out / 'best.safetensors'}" in capsys.readouterr().out  # train ends by naming them
     messages = [r.getMessage() for r in caplog.records]
