@@ -60,7 +60,8 @@ def register(subparsers):
     p.add_argument("--warmup-steps", type=non_negative_int, default=100)
     p.add_argument("--lr-milestones", type=int_list, default="10,12,14,16", help="paper recipe: epochs at which lr is halved")
     p.add_argument("--curriculum", type=non_negative_float, default=0.0,
-                   help="fraction of each batch from random-dot scenes rendered as event images (1: only those)")
+                   help="fraction of each batch from random-dot scenes rendered as event images (1: only those); "
+                        "they carry simulated seeds, so fine-tune the seeded network on real seeds with 0")
     p.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True,
                    help="augment paper-image samples: polarity swap, missed / spurious events, hot pixels, mirrored "
                         "rig (default); --no-augment: the cached samples as stored")
