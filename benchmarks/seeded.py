@@ -6,14 +6,15 @@ torch's idle threads spin beside ONNX Runtime's and ``auto`` keeps torch):
     .venv/bin/python benchmarks/seeded.py --threads 2 [--weights FILE]
 
 One simulated ``indoor`` recording (346×260, projector at 60 Hz, 1 s, seed 0); for each of its last
-``--labels`` label times, one map per call, as a live pipeline asks for it. Rows, timed in interleaved
-rounds (median ms): census_pattern alone (``classical_hints`` at the known 60 Hz), the network alone on
-that seed (``predict`` with ``hints=``), and ``predict`` on the event streams computing its own seed
-with ``f_mod=60`` (the target: ≤ 150 ms on 2 AVX2 cores) and with the frequency estimated per call; and
-all labels in one call, where the network streams (one features pass per new bin). The network rows run
-once in torch and once in ONNX Runtime, and once with ``runtime="auto"`` (its choice, measured and recorded
-in the warm-up). Also ActiveEventNet on the same call pattern, as the peer. Weights: ``--weights``,
-else the shipped file, else a random network (the work does not depend on the weights).
+``--labels`` label times, one map per call, timed in interleaved rounds (median ms). Rows: census_pattern
+alone (``classical_hints`` at the known 60 Hz); the network alone on that seed (``predict`` with ``hints=``);
+``predict`` on the event streams computing its own seed with ``f_mod=60`` ("cold": no bin's features held,
+all T computed; "live": the previous label was asked for just before, as a live pipeline does, so its
+T − 1 shared bins' features are held and one new bin pair is computed — the target: ≤ 150 ms on 2 AVX2
+cores) and with the frequency estimated per call; and all labels in one call. The network rows run in
+torch, in ONNX Runtime, and with ``runtime="auto"`` (its choice, measured and recorded in the warm-up).
+ActiveEventNet on the same call pattern is the peer: the last column is each row over its ONNX Runtime row.
+Weights: ``--weights``, else the shipped file, else a random network (the work does not depend on the weights).
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ import time
 import torch
 
 from hybridstereo import cpu_info
-from hybridstereo.learned import (ActiveEventNetPlusSeeded, MissingWeightsError, classical_hints, load_network,
-                                  predict, prepare_for_inference)
+from hybridstereo.learned import (ActiveEventNetPlusSeeded, MissingWeightsError, classical_hints, clear_feature_cache,
+                                  load_network, predict, prepare_for_inference)
 from hybridstereo.sim import SimulationSettings, simulate_sequence
 
 
@@ -58,44 +59,63 @@ def main(argv=None):
         return classical_hints(sim.left, sim.right, t, window, method="census_pattern", max_disp=96, f_mod=60.0)
 
     seeds = {t: census(t) for t in times}
-    def seeded_call(runtime, **kw):
-        return lambda t: predict(sim.left, sim.right, model=seeded, times_us=t, window_us=window, runtime=runtime, **kw)
 
+    def seeded_call(runtime, live=False, **kw):
+        def call(t):
+            predict(sim.left, sim.right, model=seeded, times_us=t, window_us=window, runtime=runtime, **kw)
+        if not live:
+            return call
+        return (lambda t: call(t - window)), call  # (untimed: the previous label, timed: this one)
+
+    def on_seed(runtime):
+        return lambda t: predict(sim.left, sim.right, model=seeded, times_us=t, window_us=window, runtime=runtime,
+                                 hints=seeds[t][0], hint_confidence=seeds[t][1])
+
+    def peer(runtime):
+        return lambda t: predict(sim.left, sim.right, model=plain, times_us=t, window_us=window, runtime=runtime)
+
+    # name → (untimed preparation or None, timed call); the seeded network's bin features are forgotten first
     rows = {
-        "census_pattern seed (classical_hints)": lambda t: census(t),
-        "seeded network on that seed, torch": lambda t: seeded_call("torch", hints=seeds[t][0],
-                                                                    hint_confidence=seeds[t][1])(t),
-        "seeded network on that seed, onnxruntime": lambda t: seeded_call("onnxruntime", hints=seeds[t][0],
-                                                                          hint_confidence=seeds[t][1])(t),
-        "seeded predict, seed included, torch": seeded_call("torch", f_mod=60.0),
-        "seeded predict, seed included, onnxruntime": seeded_call("onnxruntime", f_mod=60.0),
-        "seeded predict, seed included, auto": seeded_call("auto", f_mod=60.0),
-        "seeded predict, f_mod estimated per call": seeded_call("auto"),
-        "ActiveEventNet predict (peer), torch": lambda t: predict(sim.left, sim.right, model=plain, times_us=t,
-                                                                  window_us=window, runtime="torch"),
-        "ActiveEventNet predict (peer), onnxruntime": lambda t: predict(sim.left, sim.right, model=plain, times_us=t,
-                                                                        window_us=window, runtime="onnxruntime"),
+        "census_pattern seed (classical_hints)": (None, census),
+        "seeded network on that seed, cold, torch": (None, on_seed("torch")),
+        "seeded network on that seed, cold, onnxruntime": (None, on_seed("onnxruntime")),
+        "seeded predict, seed included, cold, torch": (None, seeded_call("torch", f_mod=60.0)),
+        "seeded predict, seed included, cold, onnxruntime": (None, seeded_call("onnxruntime", f_mod=60.0)),
+        "seeded predict, seed included, cold, auto": (None, seeded_call("auto", f_mod=60.0)),
+        "seeded predict, seed included, live, torch": seeded_call("torch", live=True, f_mod=60.0),
+        "seeded predict, seed included, live, onnxruntime": seeded_call("onnxruntime", live=True, f_mod=60.0),
+        "seeded predict, seed included, live, auto": seeded_call("auto", live=True, f_mod=60.0),
+        "seeded predict, live, f_mod estimated per call, auto": seeded_call("auto", live=True),
+        "ActiveEventNet predict (peer), torch": (None, peer("torch")),
+        "ActiveEventNet predict (peer), onnxruntime": (None, peer("onnxruntime")),
     }
-    for fn in rows.values():  # warm-up: Numba compilation, oneDNN primitive caches, ONNX export, auto's choice
+    for prepare, fn in rows.values():  # warm-up: Numba compilation, oneDNN primitive caches, ONNX export, auto's choice
+        if prepare is not None:
+            prepare(times[0])
         fn(times[0])
-    one_call = []  # all labels in one call: they are one bin apart, so the network streams its features
-    for _ in range(args.rounds):
-        t0 = time.perf_counter()
-        predict(sim.left, sim.right, model=seeded, times_us=times, window_us=window, f_mod=60.0, runtime="torch")
-        one_call.append((time.perf_counter() - t0) * 1e3 / len(times))
     timings = {name: [] for name in rows}
     for _ in range(args.rounds):
         for t in times:
-            for name, fn in rows.items():
+            for name, (prepare, fn) in rows.items():
+                clear_feature_cache(seeded)
+                if prepare is not None:
+                    prepare(t)
                 t0 = time.perf_counter()
                 fn(t)
                 timings[name].append((time.perf_counter() - t0) * 1e3)
-    reference = statistics.median(timings["seeded predict, seed included, torch"])
+    for runtime in ("torch", "onnxruntime"):  # all labels in one call: one bin apart, one new bin pair per label
+        name = f"seeded predict, {len(times)} labels in one call (per map), {runtime}"
+        timings[name] = []
+        for _ in range(args.rounds):
+            clear_feature_cache(seeded)
+            t0 = time.perf_counter()
+            predict(sim.left, sim.right, model=seeded, times_us=times, window_us=window, f_mod=60.0, runtime=runtime)
+            timings[name].append((time.perf_counter() - t0) * 1e3 / len(times))
+    reference = statistics.median(timings["ActiveEventNet predict (peer), onnxruntime"])
     print(f"medians over {args.rounds} rounds x {len(times)} labels, one map per call")
-    timings[f"seeded predict, {len(times)} labels in one call (per map, streaming, torch)"] = one_call
     for name, values in timings.items():
         ms = statistics.median(values)
-        print(f"  {name:<58s} {ms:8.1f} ms   {ms / reference:5.2f}x seeded predict (torch)")
+        print(f"  {name:<60s} {ms:8.1f} ms   {ms / reference:5.2f}x the peer in ONNX Runtime")
 
 
 if __name__ == "__main__":

@@ -6,10 +6,12 @@ event streams or arrays and returns float32 NumPy. Weights are safetensors files
 (:func:`save_weights`, :func:`load_weights`). Both accept classical disparity hints that modulate
 the cost volume (guided stereo: :class:`GuidanceSettings`, :func:`classical_hints`).
 :class:`ActiveEventNetPlusFusion` adds APS frames (events + frames, the paper's extension).
-:func:`predict` runs each network in torch or ONNX Runtime, whichever is faster here (``runtime="auto"``).
+:func:`predict` runs each network in torch or ONNX Runtime, whichever is faster here (``runtime="auto"``), and
+keeps the seeded network's per-bin features for the next windows that share those bins (:func:`clear_feature_cache`).
 Training and its dataset caches (what ``hybridstereo train`` uses): :mod:`hybridstereo.learned.training`.
 """
 
+from ._bin_cache import clear_feature_cache
 from ._cost_volume import COST_VOLUMES, CostVolume
 from ._export import export_onnx
 from ._frames import MissingFramesError, newest_frames, recorded_rate_hz, subsample_frames
@@ -29,5 +31,5 @@ __all__ = [
     "COST_VOLUMES", "MODALITIES", "SHIFTS_PX", "ActiveEventNet", "ActiveEventNetPlus", "ActiveEventNetPlusFusion",
     "ActiveEventNetPlusFusionSettings", "ActiveEventNetPlusSeeded", "ActiveEventNetPlusSeededSettings", "ActiveEventNetPlusSettings", "ActiveEventNetSettings", "CostFusion",
     "CostVolume", "GuidanceSettings", "MissingFramesError", "MissingWeightsError", "ModelSettingsError", "StreamingActiveEventNetPlus", "StreamingActiveEventNetPlusSeeded", "WeightsError",
-    "check_device", "classical_hints", "export_onnx", "fill_seed", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_network", "load_weights", "matching_check", "modulate_cost", "newest_frames", "pad_for_network", "pool_hints", "predict", "prepare_for_inference", "read_weights", "recorded_rate_hz", "save_weights", "shipped_weights_path", "subsample_frames", "to_channels_last",
+    "check_device", "classical_hints", "clear_feature_cache", "export_onnx", "fill_seed", "fold_batchnorm", "frames_to_tensor", "fuse_activations", "load_network", "load_weights", "matching_check", "modulate_cost", "newest_frames", "pad_for_network", "pool_hints", "predict", "prepare_for_inference", "read_weights", "recorded_rate_hz", "save_weights", "shipped_weights_path", "subsample_frames", "to_channels_last",
 ]

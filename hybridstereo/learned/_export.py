@@ -4,7 +4,9 @@ The exported graph uses only ops ONNX Runtime implements on CPU: the batched cos
 convolutions, padding, stacking), 4-D bilinear resize plus a matrix product for the trilinear
 upsampling of the cost volume (no 5-D resize), softmax and a weighted sum; the seeded network's band
 adds a 4-D ``GridSample``. Its hole filling (SciPy's distance transform) stays outside the graph: the
-filled seed and the distance to it are inputs (:func:`~hybridstereo.learned.fill_seed`).
+filled seed and the distance to it are inputs (:func:`~hybridstereo.learned.fill_seed`). The seeded
+network also exports in two parts (``part=``): the features of one bin pair, and everything after them,
+so a runtime can keep each bin's features for the later windows that share the bin (as torch does).
 """
 
 from __future__ import annotations
@@ -26,6 +28,10 @@ GRAPH_INPUTS = {ActiveEventNet: ("left", "right"), ActiveEventNetPlus: ("left", 
                 ActiveEventNetPlusSeeded: ("left", "right", "seed", "seed_confidence", "filled", "distance")}
 GRAPH_OUTPUTS = {ActiveEventNet: ("disparity", "confidence"), ActiveEventNetPlus: ("disparity",),
                  ActiveEventNetPlusSeeded: ("disparity", "confidence")}
+#: The seeded network's two parts (``export_onnx(part=...)``): inputs and outputs of each.
+SEEDED_PARTS = {"features": (("left", "right"), ("features_left", "features_right")),
+                "decode": (("features_left", "features_right", "reference", "seed", "seed_confidence", "filled",
+                            "distance"), ("disparity", "confidence"))}
 
 
 class _LastStage(nn.Module):
@@ -49,8 +55,30 @@ class _LastStage(nn.Module):
         return net.decode(hg1.unflatten(0, (b, t)), size)
 
 
+class _SeededFeatures(nn.Module):
+    """The seeded network's features of one bin pair ``[B, C, H, W]``: ``[B, 32, H/4, W/4]`` each."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, left, right):
+        return self.net.encode_bin(left, right)
+
+
+class _SeededDecode(nn.Module):
+    """The seeded network after its features (:meth:`ActiveEventNetPlusSeeded.decode`), the hole filling given."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, features_left, features_right, reference, seed, seed_confidence, filled, distance):
+        return self.net.decode(features_left, features_right, reference, seed, seed_confidence, fill=(filled, distance))
+
+
 def export_onnx(model: nn.Module, path, *, height: int = 272, width: int = 352, batch: int = 1,
-                opset: int = 17) -> Path:
+                opset: int = 17, part: str = "all") -> Path:
     """Export the last-stage disparity of ``model`` to an ONNX file.
 
     Parameters
@@ -63,6 +91,12 @@ def export_onnx(model: nn.Module, path, *, height: int = 272, width: int = 352, 
         Input size, multiples of 16 (pad with :func:`pad_for_network`); the graph has static shapes.
     batch : int
     opset : int
+    part : {"all", "features", "decode"}
+        The seeded network only: the whole network (``"all"``), the features of one bin pair (inputs
+        ``left``, ``right`` ``[batch, C, H, W]``; outputs ``features_left``, ``features_right``
+        ``[batch, 32, H/4, W/4]``), or everything after them (inputs ``features_left``,
+        ``features_right`` ``[batch, T, 32, H/4, W/4]``, ``reference`` — the newest left bin ``[batch, C, H, W]``
+        — and the four seed maps; outputs as the whole network's).
 
     Returns
     -------
@@ -77,6 +111,10 @@ def export_onnx(model: nn.Module, path, *, height: int = 272, width: int = 352, 
     if kind is None:
         raise ModelSettingsError("model must be an ActiveEventNet, ActiveEventNetPlus or ActiveEventNetPlusSeeded, "
                                  f"got {type(model).__name__}")
+    if part not in ("all", *SEEDED_PARTS):
+        raise ModelSettingsError(f"part must be 'all', 'features' or 'decode', got {part!r}")
+    if part != "all" and kind is not ActiveEventNetPlusSeeded:
+        raise ModelSettingsError(f"part={part!r}: only the seeded network exports in parts, not {kind.__name__}")
     s = model.settings
     if getattr(s, "reference_loop", False):
         batched = type(model)(replace(s, reference_loop=False))
@@ -96,7 +134,17 @@ def export_onnx(model: nn.Module, path, *, height: int = 272, width: int = 352, 
     except ShapeError as exc:
         raise ShapeError(f"height/width: {exc}") from exc
     was_training = model.training
-    wrapper = _LastStage(model.cpu()).eval()
+    wrapper = {"all": _LastStage, "features": _SeededFeatures, "decode": _SeededDecode}[part](model.cpu()).eval()
+    names = SEEDED_PARTS[part] if part != "all" else (GRAPH_INPUTS[kind], GRAPH_OUTPUTS[kind])
+    if part != "all":
+        one_bin = example[0][:, -1]
+        if part == "features":
+            example = (one_bin, one_bin)
+        else:
+            with torch.no_grad():
+                feats = model.encode_bin(one_bin, one_bin)[0]
+            feats = feats[:, None].expand(-1, s.num_bins, -1, -1, -1).contiguous()
+            example = (feats, feats, one_bin) + example[2:]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -107,7 +155,7 @@ def export_onnx(model: nn.Module, path, *, height: int = 272, width: int = 352, 
             # shapes read as Python numbers are traced as constants: intended, the graph's size is static
             warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
             torch.onnx.export(wrapper, example, str(path), dynamo=False, opset_version=opset,
-                              input_names=list(GRAPH_INPUTS[kind]), output_names=list(GRAPH_OUTPUTS[kind]))
+                              input_names=list(names[0]), output_names=list(names[1]))
     finally:
         model.train(was_training)
     return path

@@ -14,6 +14,7 @@ from .._errors import ShapeError
 from ._data import keep_torch_threads
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import ActiveEventNetPlusFusion, frames_to_tensor
+from ._bin_cache import bin_feature_cache
 from ._guidance import check_guidance
 from ._inference import prepare_for_inference
 from ._runtime import RUNTIMES, choose_runtime, default_runtime, ineligible, onnx_network, spinning_openmp
@@ -82,29 +83,38 @@ def _default_window(times):
     return int(np.median(np.diff(np.sort(times))))
 
 
-def _one_bin_apart(inputs: torch.Tensor) -> bool:
-    """Windows ``[N, T, C, H, W]`` that overlap bin for bin (labels one bin apart): they can stream."""
-    if inputs.ndim != 5 or inputs.shape[0] < 2 or inputs.shape[1] < 2:
-        return False
-    return bool(torch.equal(inputs[1:, :-1], inputs[:-1, 1:]))  # sample i's bins k + 1 = sample i + 1's bins k
+def _seeded_maps(net, lx, rx, hx, cx, device, runtime: str, precision: str):
+    """The seeded network, one label at a time, each bin pair's features computed once (:mod:`._bin_cache`):
+    labels one bin apart, in one call or one call each, compute the features of one new bin pair per label.
 
-
-def _seeded_streamed(net, lx, rx, hx, cx, device):
-    """The seeded network over labels one bin apart through :class:`~._streaming.StreamingActiveEventNetPlusSeeded`:
-    the first label's older bins are cached, then one bin is pushed per label (one features pass each).
-
-    Returns padded ``disparity``, ``confidence`` ``[N, H', W']`` and the rows of padding on top."""
-    from ._streaming import StreamingActiveEventNetPlusSeeded
-
-    pad = lambda x: pad_for_network(x.to(device), net.settings.num_disp)  # noqa: E731 — (padded, top)
-    stream = StreamingActiveEventNetPlusSeeded(net)
-    for k in range(lx.shape[1] - 1):
-        stream.add_bin(pad(lx[:1, k])[0], pad(rx[:1, k])[0])
+    ``runtime``: ``"torch"``, ``"onnxruntime"`` or ``"auto"`` (measured here, on the first label, if not
+    recorded). Returns padded ``disparity``, ``confidence`` ``[N, H', W']`` and the rows of padding on top.
+    """
+    num_disp, num_bins = net.settings.num_disp, lx.shape[1]
+    pad = lambda x: pad_for_network(x.to(device), num_disp)  # noqa: E731 — (padded, top)
+    seeds = lambda i: (_pad_hints(hx[i:i + 1].to(device), num_disp),  # noqa: E731
+                       None if cx is None else _pad_hints(cx[i:i + 1].to(device), num_disp))
+    runner = net
+    if runtime != "torch":
+        (left, top), (right, _) = pad(lx[:1]), pad(rx[:1])
+        onnx_net = onnx_network(net, *left.shape[-2:])
+        if runtime == "auto":  # timed on the first label's whole window, no cached bins
+            runtime = choose_runtime(net, lambda: net(left, right, *seeds(0)), lambda: onnx_net(left, right, *seeds(0)),
+                                     *left.shape[-2:])
+        runner = net if runtime == "torch" else onnx_net
+    cache = bin_feature_cache(net, runtime, precision)
     disparities, confidences = [], []
     for i in range(lx.shape[0]):
-        (left, top), (right, _) = pad(lx[i:i + 1, -1]), pad(rx[i:i + 1, -1])
-        confidence = None if cx is None else _pad_hints(cx[i:i + 1].to(device), net.settings.num_disp)
-        disp, conf = stream.push(left, right, _pad_hints(hx[i:i + 1].to(device), net.settings.num_disp), confidence)
+        feats = [cache.get(lx[i, k], rx[i, k]) for k in range(num_bins)]
+        missing = [k for k, f in enumerate(feats) if f is None]
+        if missing:
+            fl, fr = runner.encode_bin(pad(lx[i, missing])[0], pad(rx[i, missing])[0])
+            for j, k in enumerate(missing):
+                feats[k] = (fl[j:j + 1], fr[j:j + 1])
+                cache.put(lx[i, k], rx[i, k], feats[k])
+        reference, top = pad(lx[i:i + 1, -1])
+        disp, conf = runner.decode(torch.stack([f for f, _ in feats], dim=1), torch.stack([f for _, f in feats], dim=1),
+                                   reference, *seeds(i))
         disparities.append(disp)
         confidences.append(conf)
     return torch.cat(disparities), torch.cat(confidences), top
@@ -147,8 +157,6 @@ def _torch_forward(net, pair, guide):
     """One batch through the torch network: ``(disparity, confidence or None)`` ``[B, H', W']``."""
     if isinstance(net, ActiveEventNet):
         return net.disparity_and_confidence(*pair, **guide)
-    if isinstance(net, ActiveEventNetPlusSeeded):
-        return net(*pair, **guide)
     return net(*pair, **guide), None
 
 
@@ -295,7 +303,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         Also return the confidence: the peak softmax probability of the last stage (ActiveEventNet) or
         the seeded network's confidence head.
     batch_size : int
-        Samples per forward pass.
+        Samples per forward pass (the seeded network runs one label per pass and computes each bin pair's
+        features once: windows that share bins, in one call or in consecutive calls, reuse them).
     hints : array or Tensor, shape (H, W) or (N, H, W), float, optional
         Disparity hints in full-resolution pixels (NaN = no hint), one map per output map (e.g. the
         classical answers of :func:`classical_hints`); a Gaussian factor around each hint weighs the
@@ -321,8 +330,7 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
         What runs the network. ``"auto"``: the faster of torch and ONNX Runtime for this network, input
         size, thread count and CPU, measured on the first such call and recorded in the cache folder
         (the first call also exports the graph: seconds; :mod:`hybridstereo.learned._runtime`); torch
-        where ONNX Runtime cannot run the call (hints, guidance, frames, bf16, a GPU) and for the seeded
-        network streaming over labels one bin apart. ``"onnxruntime"`` raises
+        where ONNX Runtime cannot run the call (hints, guidance, frames, bf16, a GPU). ``"onnxruntime"`` raises
         :class:`ModelSettingsError` where it cannot run. None: ``$HYBRIDSTEREO_RUNTIME``, else ``"auto"``.
 
     Returns
@@ -381,14 +389,12 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
                        times_us if isinstance(left, EventStream) else None, lx.shape[0], lx.shape[-2:])
     device = torch.device(device)
     height, width = lx.shape[-2:]
-    streamed = seeded and _one_bin_apart(lx)
     if runtime != "torch":
         why = ineligible(net, device=device, precision=precision,
                          extras=fx is not None or (not seeded and (hx is not None or guidance is not None)))
         if why is not None and runtime == "onnxruntime":
             raise ModelSettingsError(f"runtime='onnxruntime': {why}")
-        runtime = "torch" if why is not None or (runtime == "auto" and (streamed or spinning_openmp())) else runtime
-    streamed = streamed and runtime == "torch"
+        runtime = "torch" if why is not None or (runtime == "auto" and spinning_openmp()) else runtime
     was_training = net.training
     net.eval().to(device)
     autocast = (torch.autocast(device.type, dtype=torch.bfloat16) if precision == "bf16"
@@ -396,21 +402,17 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     disparities, confidences = [], []
     try:
         with torch.inference_mode(), autocast:
-            if streamed:
-                disp, conf, top = _seeded_streamed(net, lx, rx, hx, cx, device)
+            if seeded:
+                disp, conf, top = _seeded_maps(net, lx, rx, hx, cx, device, runtime, precision)
                 disparities.append(disp[:, top:, :width].float().cpu())
                 confidences.append(conf[:, top:, :width].float().cpu())
-            for i in ([] if streamed else range(0, lx.shape[0], batch_size)):
+            for i in ([] if seeded else range(0, lx.shape[0], batch_size)):
                 pair = []
                 for x in (lx[i:i + batch_size], rx[i:i + batch_size]):
                     padded, top = pad_for_network(x.to(device), net.settings.num_disp)
                     pair.append(padded)  # the prepared feature extractors take it channels-last themselves
                 guide = {}
-                if seeded:
-                    guide = {"seed": _pad_hints(hx[i:i + batch_size].to(device), net.settings.num_disp),
-                             "seed_confidence": None if cx is None else
-                             _pad_hints(cx[i:i + batch_size].to(device), net.settings.num_disp)}
-                elif hx is not None:
+                if hx is not None:
                     guide = {"hints": _pad_hints(hx[i:i + batch_size].to(device), net.settings.num_disp),
                              "hint_confidence": None if cx is None else
                              _pad_hints(cx[i:i + batch_size].to(device), net.settings.num_disp),

@@ -10,9 +10,10 @@ so later processes reuse them. ``$HYBRIDSTEREO_RUNTIME`` sets the default of ``p
 
 ONNX Runtime runs fp32 on the CPU, one map per pass, with as many threads as torch; it is eligible for
 ActiveEventNet, ActiveEventNet+ and the seeded network without hints (the seeded network's seed is its
-input), frames or guidance. ``auto`` uses torch elsewhere, and for the seeded network over labels one bin
-apart, which streams (one features pass per new bin), and where ``OMP_WAIT_POLICY=ACTIVE`` makes torch's idle
-threads spin beside ONNX Runtime's (:func:`spinning_openmp`). An explicit ``runtime="onnxruntime"`` that cannot be
+input), frames or guidance. The seeded network runs as two graphs, its features of one bin pair and the
+rest, so that, as in torch, each bin pair's features are computed once (:mod:`._bin_cache`). ``auto`` uses
+torch elsewhere, and where ``OMP_WAIT_POLICY=ACTIVE`` makes torch's idle threads spin beside ONNX Runtime's
+(:func:`spinning_openmp`). An explicit ``runtime="onnxruntime"`` that cannot be
 honoured raises :class:`ModelSettingsError` naming why.
 """
 
@@ -28,14 +29,13 @@ import time
 import weakref
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from .._atomic import atomic_output
 from .._cpu import cpu_info
 from ._errors import ModelSettingsError
 from ._export import GRAPH_INPUTS, export_onnx
-from ._seeded import fill_seed
+from ._seeded import ActiveEventNetPlusSeeded, fill_seed
 
 RUNTIMES = ("auto", "torch", "onnxruntime")
 _CHOICES = "runtime_choices.json"
@@ -116,44 +116,66 @@ class OnnxNetwork:
     ``__call__(left, right, seed=None, seed_confidence=None)`` takes the tensors the torch network takes
     (``[B, C, H, W]`` or ``[B, T, C, H, W]``; the seeded network's ``seed`` / ``seed_confidence`` ``[B, H, W]``)
     and returns ``(disparity, confidence)`` ``[B, H, W]`` float32 tensors (confidence None for ActiveEventNet+).
+    The seeded network runs as its two exported parts (``export_onnx(part=...)``), which are also offered
+    one by one as the torch network's :meth:`encode_bin` and :meth:`decode`.
     """
 
     def __init__(self, net, height: int, width: int, threads: int):
+        self.kind = type(net)
+        parts = ("features", "decode") if self.kind is ActiveEventNetPlusSeeded else ("all",)
+        self.sessions = {part: self._session(net, part, height, width, threads) for part in parts}
+
+    def _session(self, net, part: str, height: int, width: int, threads: int):
         import onnxruntime as ort
 
-        self.kind = type(net)
         folder = cache_dir() / "onnx"
-        path = folder / f"{graph_key(net, height, width)}.onnx"
+        name = graph_key(net, height, width) + ("" if part == "all" else f"-{part}")
+        path = folder / f"{name}.onnx"
         if not path.is_file():
             try:
                 folder.mkdir(parents=True, exist_ok=True)
                 with atomic_output(path, overwrite=True, suffix=".onnx") as tmp:
-                    export_onnx(net, tmp, height=height, width=width)
+                    export_onnx(net, tmp, height=height, width=width, part=part)
             except OSError:  # a read-only cache: export for this process only
-                self._tmp = tempfile.TemporaryDirectory()
-                path = export_onnx(net, Path(self._tmp.name) / path.name, height=height, width=width)
+                self._tmp = getattr(self, "_tmp", None) or tempfile.TemporaryDirectory()
+                path = export_onnx(net, Path(self._tmp.name) / path.name, height=height, width=width, part=part)
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+    def _run(self, part: str, *inputs):
+        session = self.sessions[part]
+        feed = {arg.name: x.detach().cpu().float().contiguous().numpy() for arg, x in zip(session.get_inputs(), inputs)}
+        return [torch.from_numpy(y) for y in session.run(None, feed)]
+
+    def encode_bin(self, left, right):
+        """The seeded network's features ``[B, 32, H/4, W/4]`` of one bin pair ``[B, C, H, W]`` each."""
+        parts = [self._run("features", left[i:i + 1], right[i:i + 1]) for i in range(left.shape[0])]
+        return torch.cat([fl for fl, _ in parts]), torch.cat([fr for _, fr in parts])
+
+    def decode(self, fl, fr, reference, seed, seed_confidence=None):
+        """The seeded network after its features (as :meth:`ActiveEventNetPlusSeeded.decode`): ``(disparity,
+        confidence)`` ``[B, H, W]`` from features ``[B, T, 32, h, w]``, the newest left bin and the seed."""
+        disparities, confidences = [], []
+        for i in range(fl.shape[0]):
+            s = seed[i:i + 1].float()
+            c = torch.isfinite(s).float() if seed_confidence is None else seed_confidence[i:i + 1].float()
+            disparity, confidence = self._run("decode", fl[i:i + 1], fr[i:i + 1], reference[i:i + 1], s, c,
+                                              *fill_seed(s))
+            disparities.append(disparity)
+            confidences.append(confidence)
+        return torch.cat(disparities), torch.cat(confidences)
 
     def __call__(self, left, right, seed=None, seed_confidence=None):
-        names = GRAPH_INPUTS[self.kind]
-        disparities, confidences = [], []
-        for i in range(left.shape[0]):
-            feed = [left[i:i + 1], right[i:i + 1]]
-            if seed is not None:
-                s = seed[i:i + 1].float()
-                valid = torch.isfinite(s)
-                c = valid.float() if seed_confidence is None else seed_confidence[i:i + 1].float()
-                feed += [s, c, *fill_seed(s)]
-            outputs = self.session.run(None, {n: x.detach().cpu().float().contiguous().numpy()
-                                              for n, x in zip(names, feed)})
-            disparities.append(outputs[0])
-            if len(outputs) > 1:
-                confidences.append(outputs[1])
-        disparity = torch.from_numpy(np.concatenate(disparities))
-        return disparity, (torch.from_numpy(np.concatenate(confidences)) if confidences else None)
+        if self.kind is ActiveEventNetPlusSeeded:
+            feats = [self.encode_bin(left[:, k], right[:, k]) for k in range(left.shape[1])]
+            fl = torch.stack([f for f, _ in feats], dim=1)
+            fr = torch.stack([f for _, f in feats], dim=1)
+            return self.decode(fl, fr, left[:, -1], seed, seed_confidence)
+        outputs = [self._run("all", left[i:i + 1], right[i:i + 1]) for i in range(left.shape[0])]
+        disparity = torch.cat([o[0] for o in outputs])
+        return disparity, (torch.cat([o[1] for o in outputs]) if len(outputs[0]) > 1 else None)
 
 
 def onnx_network(net, height: int, width: int) -> OnnxNetwork:

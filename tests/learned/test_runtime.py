@@ -61,6 +61,17 @@ def test_seeded_export_names_its_inputs_and_outputs(tmp_path):
     graph = onnx.load(str(path)).graph
     assert [i.name for i in graph.input] == ["left", "right", "seed", "seed_confidence", "filled", "distance"]
     assert [o.name for o in graph.output] == ["disparity", "confidence"]
+    parts = {part: onnx.load(str(export_onnx(_seeded_net(), tmp_path / f"{part}.onnx", height=64, width=128,
+                                             part=part))).graph for part in ("features", "decode")}
+    assert [i.name for i in parts["features"].input] == ["left", "right"]
+    assert [o.name for o in parts["features"].output] == ["features_left", "features_right"]
+    assert [i.name for i in parts["decode"].input] == ["features_left", "features_right", "reference", "seed",
+                                                       "seed_confidence", "filled", "distance"]
+    assert [o.name for o in parts["decode"].output] == ["disparity", "confidence"]
+    with pytest.raises(ModelSettingsError, match="only the seeded network"):
+        export_onnx(ActiveEventNet(max_disp=48), tmp_path / "aen.onnx", height=64, width=128, part="features")
+    with pytest.raises(ModelSettingsError, match="part must be"):
+        export_onnx(_seeded_net(), tmp_path / "x.onnx", height=64, width=128, part="heads")
 
 
 def test_onnxruntime_gives_activeeventnets_confidence():
@@ -98,12 +109,6 @@ def test_auto_keeps_torch_where_onnxruntime_cannot_run(_cache):
     hints = torch.full((1, 64, 128), 12.0)
     guided = predict(left, right, model=net, hints=hints)
     assert torch.equal(guided, predict(left, right, model=net, hints=hints, runtime="torch"))
-    seeded = _seeded_net()  # labels one bin apart: the seeded network streams in torch
-    bins = torch.randn(1, 5, 3, 64, 128)
-    windows = [torch.stack([bins[0, i:i + 2] for i in range(4)]) for _ in range(2)]
-    seed = torch.full((4, 64, 128), 20.0)
-    assert torch.equal(predict(windows[0], windows[0], model=seeded, hints=seed),
-                       predict(windows[0], windows[0], model=seeded, hints=seed, runtime="torch"))
     assert not (_cache / "runtime_choices.json").exists() and not (_cache / "onnx").exists()
 
 
