@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from hybridstereo.learned import ActiveEventNetPlusSeeded, predict
+from hybridstereo.learned import ActiveEventNetPlusSeeded, clear_feature_cache, predict
 from hybridstereo.learned._bin_cache import bin_feature_cache
 
 from .conftest import randomise_batchnorm
@@ -94,3 +94,24 @@ def test_onnxruntime_keeps_its_own_bin_features_and_gives_torchs_maps(tmp_path, 
         assert (per_call[i] - reference[i]).abs().max() < 1e-3
     parts = sorted(p.name.rsplit("-", 1)[-1] for p in (tmp_path / "cache" / "onnx").glob("*.onnx"))
     assert parts == ["decode.onnx", "features.onnx"]
+
+
+def test_consecutive_calls_on_event_streams_reuse_the_shared_bins():
+    from hybridstereo.synthetic import blinking_dot_pair, slanted_plane_disparity
+
+    disparity = slanted_plane_disparity(64, 160, d0=8.0, dx=0.02, dy=0.0)
+    left, right, _ = blinking_dot_pair(disparity, duration_us=600_000, f_mod_hz=60.0, dot_density=0.05,
+                                       noise_hz=2.0, rng=2)
+    net = _net(seed=8)
+    times = [500_000, 550_000, 600_000]
+    alone = [predict(left, right, model=net, times_us=t, window_us=50_000, f_mod=60.0, runtime="torch",
+                     precision="fp32") for t in times]
+    cache = bin_feature_cache(net, "torch", "fp32")
+    # each bin's image is rebuilt from each call's own slice of the streams, and it is found again
+    assert (cache.misses, cache.hits) == (T + 2, 2 * (T - 1))
+    clear_feature_cache(net)
+    together = predict(left, right, model=net, times_us=times, window_us=50_000, f_mod=60.0, runtime="torch",
+                       precision="fp32")
+    assert bin_feature_cache(net, "torch", "fp32").misses == T + 2
+    for k in range(3):
+        assert abs(together[k] - alone[k]).max() < 1e-4
