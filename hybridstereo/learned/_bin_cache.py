@@ -7,7 +7,7 @@ of each network's last few bin pairs and computes only the bins it has not seen.
 
 A bin pair is recognised by exact equality of its input images (a strided fingerprint first, then
 ``torch.equal``), never by its time or a hash, so a different recording cannot reuse them. The cache
-belongs to one network object, one runtime and one precision; a change to the weights (any parameter or
+belongs to one network object, one runtime, one precision and one device; a change to the weights (any parameter or
 buffer no longer equal to its snapshot) empties it. Memory is bounded: ``capacity`` entries of one bin
 pair's inputs ``2 × [C, H, W]`` and features ``2 × [32, H'/4, W'/4]`` (346×260, T = 3: 6 entries ≈ 22 MB).
 """
@@ -19,7 +19,7 @@ from collections import OrderedDict
 
 import torch
 
-_caches: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → {(runtime, precision): cache}
+_caches: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → {(runtime, precision, device): cache}
 
 
 def _fingerprint(x: torch.Tensor) -> tuple:
@@ -76,10 +76,10 @@ class BinFeatureCache:
             self._entries.popitem(last=False)
 
 
-def bin_feature_cache(net, runtime: str, precision: str) -> BinFeatureCache:
-    """The cache of ``net`` for one runtime and precision (created empty; at most 2 · T bin pairs)."""
+def bin_feature_cache(net, runtime: str, precision: str, device="cpu") -> BinFeatureCache:
+    """The cache of ``net`` for one runtime, precision and device (created empty; at most 2 · T bin pairs)."""
     per_net = _caches.setdefault(net, {})
-    key = (runtime, precision)
+    key = (runtime, precision, str(torch.device(device)))
     if key not in per_net:
         per_net[key] = BinFeatureCache(2 * net.settings.num_bins)
     cache = per_net[key]

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+from collections import OrderedDict
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -49,6 +52,33 @@ def load_network(model="activeeventnet", weights=None, max_disp: int | None = No
     if max_disp is not None and max_disp != net.settings.max_disp:
         raise WeightsError(f"max_disp={max_disp} was asked for but the network has max_disp={net.settings.max_disp}")
     return net
+
+
+#: Networks predict loaded by name, prepared for inference: (model, weights file, its mtime and size,
+#: max_disp, precision) → network, the 4 most recently used. Live callers that name the model get the same
+#: network each call (and so its kept bin features), not a fresh load.
+_LOADED: OrderedDict = OrderedDict()
+_LOADED_MAX = 4
+
+
+def _network_for(model, weights, max_disp, precision: str) -> torch.nn.Module:
+    """The network :func:`predict` runs: ``model`` itself if it is one, else loaded and prepared, once per
+    weights file state (a file rewritten in place is read again)."""
+    if not isinstance(model, str) or not isinstance(weights, (str, os.PathLike, type(None))):
+        net = load_network(model, weights, max_disp)
+        return net if net is model else prepare_for_inference(net, precision)
+    path = Path(shipped_weights_path(model) if weights is None and model in MODELS else weights or "")
+    try:
+        stat = path.stat()
+    except OSError:  # missing or unreadable: load_network raises the error that says so
+        return prepare_for_inference(load_network(model, weights, max_disp), precision)
+    key = (model, str(path.resolve()), stat.st_mtime_ns, stat.st_size, max_disp, precision)
+    if key not in _LOADED:
+        _LOADED[key] = prepare_for_inference(load_network(model, weights, max_disp), precision)
+        while len(_LOADED) > _LOADED_MAX:
+            _LOADED.popitem(last=False)
+    _LOADED.move_to_end(key)
+    return _LOADED[key]
 
 
 def check_device(device) -> torch.device:
@@ -102,7 +132,7 @@ def _seeded_maps(net, lx, rx, hx, cx, device, runtime: str, precision: str):
             runtime = choose_runtime(net, lambda: net(left, right, *seeds(0)), lambda: onnx_net(left, right, *seeds(0)),
                                      *left.shape[-2:])
         runner = net if runtime == "torch" else onnx_net
-    cache = bin_feature_cache(net, runtime, precision)
+    cache = bin_feature_cache(net, runtime, precision, device)
     disparities, confidences = [], []
     for i in range(lx.shape[0]):
         feats = [cache.get(lx[i, k], rx[i, k]) for k in range(num_bins)]
@@ -281,7 +311,8 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
     model : {"activeeventnet", "activeeventnet_plus", "activeeventnet_plus_fusion", "activeeventnet_plus_seeded"} or a network instance
         ``"activeeventnet_plus_seeded"`` refines a classical seed: ``hints`` / ``hint_confidence`` are
         its seed; with event streams and no hints it computes census_pattern itself
-        (:func:`classical_hints`, at the projector frequency ``f_mod``).
+        (:func:`classical_hints`, at the projector frequency ``f_mod``). A named model is loaded and
+        prepared once per state of its weights file (the 4 most recent are kept), so calls in a loop reuse it.
     weights : str or Path, optional
         A safetensors file; None means the shipped weights of ``model`` (a network instance is then
         used as it is).
@@ -354,9 +385,7 @@ def predict(left, right, *, model="activeeventnet", weights=None, precision: str
 
     precision = resolve_precision(precision, device)
 
-    net = load_network(model, weights, max_disp)
-    if net is not model:  # a network we loaded: free to rewrite it for inference
-        prepare_for_inference(net, precision)
+    net = _network_for(model, weights, max_disp, precision)
     seeded = isinstance(net, ActiveEventNetPlusSeeded)
     if return_confidence and not isinstance(net, (ActiveEventNet, ActiveEventNetPlusSeeded)):
         raise ModelSettingsError("return_confidence is offered for ActiveEventNet and the seeded network only")

@@ -185,3 +185,22 @@ def test_load_network_is_what_predict_runs(tiny_net, tmp_path, monkeypatch):
         load_network("psmnet")
     with pytest.raises(WeightsError, match="max_disp=192 was asked for"):
         load_network("activeeventnet", max_disp=192)
+
+
+def test_a_named_model_is_loaded_once_per_state_of_its_weights_file(tiny_net, tmp_path, monkeypatch):
+    from hybridstereo.learned import _predict
+
+    loads = []
+    real_load = _predict.load_network
+    monkeypatch.setattr(_predict, "load_network", lambda *a, **k: loads.append(a) or real_load(*a, **k))
+    path = save_weights(tiny_net, tmp_path / "w.safetensors")
+    left, right = small_pair(seed=3)
+    first = predict(left, right, weights=path, precision="fp32")
+    assert torch.equal(predict(left, right, weights=path, precision="fp32"), first) and len(loads) == 1
+    # the file rewritten with other weights: read again, and the answers are the new network's
+    torch.manual_seed(1)
+    other = randomise_batchnorm(ActiveEventNet(max_disp=48), seed=1).eval()
+    save_weights(other, path)
+    second = predict(left, right, weights=path, precision="fp32")
+    assert len(loads) == 2 and not torch.allclose(second, first, atol=1e-3)
+    assert torch.allclose(second, predict(left, right, model=other, precision="fp32"), atol=1e-4)
