@@ -128,9 +128,14 @@ def _seeded_maps(net, lx, rx, hx, cx, device, runtime: str, precision: str):
     if runtime != "torch":
         (left, top), (right, _) = pad(lx[:1]), pad(rx[:1])
         onnx_net = onnx_network(net, *left.shape[-2:])
-        if runtime == "auto":  # timed on the first label's whole window, no cached bins
-            runtime = choose_runtime(net, lambda: net(left, right, *seeds(0)), lambda: onnx_net(left, right, *seeds(0)),
-                                     *left.shape[-2:])
+        if runtime == "auto":  # timed on what a label costs once its older bins are held (a live run, many labels)
+            def one_new_bin(runner):
+                fl, fr = runner.encode_bin(left[:, -1], right[:, -1])
+                held = lambda f: f[:, None].expand(-1, num_bins, -1, -1, -1)  # noqa: E731 — stand-ins of the held bins
+                return runner.decode(held(fl), held(fr), left[:, -1], *seeds(0))
+
+            runtime = choose_runtime(net, lambda: one_new_bin(net), lambda: one_new_bin(onnx_net), *left.shape[-2:],
+                                     timed="one new bin")
         runner = net if runtime == "torch" else onnx_net
     cache = bin_feature_cache(net, runtime, precision, device)
     disparities, confidences = [], []

@@ -2,7 +2,8 @@
 
 ``runtime="auto"`` (the default) measures both once per machine and network and keeps the faster:
 the first eligible call exports the network to ONNX for its padded input size (:func:`export_onnx`,
-seconds), times one map through each runtime (one warm-up, then three interleaved passes, medians) and
+seconds), times one map through each runtime (the seeded network: a map whose older bins' features are
+held, as in a live run; one warm-up, then three interleaved passes, medians) and
 records the choice. Exported graphs and choices live in the cache folder (``$HYBRIDSTEREO_CACHE_DIR``,
 else ``$XDG_CACHE_HOME/hybridstereo``, else ``~/.cache/hybridstereo``), keyed by the weights' SHA-256,
 the input size, the thread count, the CPU (:func:`hybridstereo.cpu_info`) and both libraries' versions,
@@ -192,12 +193,13 @@ def onnx_network(net, height: int, width: int) -> OnnxNetwork:
 MALLOC_SETTINGS = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")
 
 
-def _choice_key(net, height: int, width: int) -> str:
+def _choice_key(net, height: int, width: int, timed: str) -> str:
     import onnxruntime as ort
 
     malloc = ",".join(f"{name}={os.environ.get(name, 'default')}" for name in MALLOC_SETTINGS)
+    what = "" if timed == "map" else f" | {timed}"
     return (f"{graph_key(net, height, width)} | {torch.get_num_threads()} threads | onnxruntime {ort.__version__} | "
-            f"{cpu_info().describe()} | {malloc}")
+            f"{cpu_info().describe()} | {malloc}{what}")
 
 
 def _read_choices(path: Path) -> dict:
@@ -208,13 +210,15 @@ def _read_choices(path: Path) -> dict:
     return choices if isinstance(choices, dict) else {}
 
 
-def choose_runtime(net, torch_pass, onnx_pass, height: int, width: int) -> str:
-    """``"torch"`` or ``"onnxruntime"``, whichever ran one map faster here (measured once, then recorded).
+def choose_runtime(net, torch_pass, onnx_pass, height: int, width: int, *, timed: str = "map") -> str:
+    """``"torch"`` or ``"onnxruntime"``, whichever ran one pass faster here (measured once, then recorded).
 
-    ``torch_pass`` / ``onnx_pass``: callables running one map through each runtime.
+    ``torch_pass`` / ``onnx_pass``: callables running the same work through each runtime; ``timed`` names that
+    work in the record's key (``"map"``: one whole map; the seeded network times ``"one new bin"``, a map whose
+    older bins' features are held, as in a live run).
     """
     path = cache_dir() / _CHOICES
-    key = _choice_key(net, height, width)
+    key = _choice_key(net, height, width, timed)
     known = _read_choices(path).get(key)
     if isinstance(known, dict) and known.get("runtime") in ("torch", "onnxruntime"):
         return known["runtime"]
@@ -229,8 +233,8 @@ def choose_runtime(net, torch_pass, onnx_pass, height: int, width: int) -> str:
             times[name].append(time.perf_counter() - t0)
     ms = {name: 1e3 * statistics.median(t) for name, t in times.items()}
     runtime = min(ms, key=ms.get)
-    _log.info("runtime auto: %s %dx%d: torch %.0f ms, onnxruntime %.0f ms per map -> %s (recorded in %s)",
-              type(net).__name__, width, height, ms["torch"], ms["onnxruntime"], runtime, path)
+    _log.info("runtime auto: %s %dx%d: torch %.0f ms, onnxruntime %.0f ms per %s -> %s (recorded in %s)",
+              type(net).__name__, width, height, ms["torch"], ms["onnxruntime"], timed, runtime, path)
     choices = _read_choices(path)
     choices[key] = {"runtime": runtime, "torch_ms": round(ms["torch"], 1),
                     "onnxruntime_ms": round(ms["onnxruntime"], 1), "measured": time.strftime("%Y-%m-%d")}

@@ -154,3 +154,15 @@ def test_a_read_only_cache_still_runs(_cache, tmp_path, monkeypatch):
     out = predict(left, right, model=net, runtime="onnxruntime")
     assert (out - predict(left, right, model=net, runtime="torch")).abs().max() < 1e-3
     assert np.isfinite(predict(left, right, model=net).numpy()).all()
+
+
+def test_auto_times_the_seeded_network_on_one_new_bin_and_follows_the_record(_cache):
+    net = _seeded_net(seed=3)
+    left, right = small_pair(batch=1, bins=2, seed=7)
+    seed, confidence = (x[:1] for x in _seed())
+    auto = predict(left, right, model=net, hints=seed, hint_confidence=confidence)
+    (key, record), = json.loads((_cache / "runtime_choices.json").read_text()).items()
+    assert "ActiveEventNetPlusSeeded-" in key and key.endswith("| one new bin")
+    assert record["runtime"] in ("torch", "onnxruntime") and record["torch_ms"] > 0 and record["onnxruntime_ms"] > 0
+    assert torch.equal(auto, predict(left, right, model=net, hints=seed, hint_confidence=confidence,
+                                     runtime=record["runtime"]))
