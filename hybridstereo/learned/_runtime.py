@@ -9,7 +9,8 @@ else ``$XDG_CACHE_HOME/hybridstereo``, else ``~/.cache/hybridstereo``), keyed by
 the input size, the thread count, the CPU (:func:`hybridstereo.cpu_info`) and both libraries' versions,
 so later processes reuse them. ``$HYBRIDSTEREO_RUNTIME`` sets the default of ``predict(runtime=)``.
 
-ONNX Runtime runs fp32 on the CPU, one map per pass, with as many threads as torch; it is eligible for
+ONNX Runtime runs fp32 on the CPU, one map per pass, with as many threads as torch, which do not spin
+between runs; it is eligible for
 ActiveEventNet, ActiveEventNet+ and the seeded network without hints (the seeded network's seed is its
 input), frames or guidance. The seeded network runs as two graphs, its features of one bin pair and the
 rest, so that, as in torch, each bin pair's features are computed once (:mod:`._bin_cache`). ``auto`` uses
@@ -143,6 +144,10 @@ class OnnxNetwork:
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
+        # no spinning after each run: predict alternates ONNX Runtime with Numba (the seed), SciPy and NumPy
+        # work, whose threads the spinning ones slowed (benchmarks/seeded.py, 2 AVX2 cores: the seeded network
+        # live with its seed 283 → 219–236 ms, the seed 50 → 34–39 ms; the peer ActiveEventNet unchanged)
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
     def _run(self, part: str, *inputs):
