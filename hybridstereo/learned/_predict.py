@@ -14,10 +14,10 @@ import torch.nn.functional as F
 
 from .._cpu import PRECISIONS, resolve_precision
 from .._errors import ShapeError
+from ._bin_cache import bin_feature_cache
 from ._data import keep_torch_threads
 from ._errors import MissingWeightsError, ModelSettingsError, WeightsError
 from ._fusion import ActiveEventNetPlusFusion, frames_to_tensor
-from ._bin_cache import bin_feature_cache
 from ._guidance import check_guidance
 from ._inference import prepare_for_inference
 from ._runtime import RUNTIMES, choose_runtime, default_runtime, ineligible, onnx_network, spinning_openmp
