@@ -19,6 +19,8 @@ from collections import OrderedDict
 
 import torch
 
+from ._snapshot import same_weights, weights_snapshot
+
 _caches: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → {(runtime, precision, device): cache}
 
 
@@ -48,12 +50,9 @@ class BinFeatureCache:
 
     def follow_weights(self, net: torch.nn.Module) -> None:
         """Empty the cache if ``net``'s weights differ from those its entries were computed with."""
-        current = [t.detach() for t in (*net.parameters(), *net.buffers())]
-        same = (self._weights is not None and len(current) == len(self._weights)
-                and all(a.shape == b.shape and torch.equal(a, b) for a, b in zip(current, self._weights)))
-        if not same:
+        if not same_weights(net, self._weights):
             self._entries.clear()
-            self._weights = [t.clone() for t in current]
+            self._weights = weights_snapshot(net)
 
     def get(self, left: torch.Tensor, right: torch.Tensor):
         """The features stored for the bin pair ``left``, ``right`` ``[C, H, W]``, or None."""

@@ -29,6 +29,7 @@ import statistics
 import tempfile
 import time
 import weakref
+from collections import OrderedDict
 from pathlib import Path
 
 import torch
@@ -38,12 +39,13 @@ from .._cpu import cpu_info
 from ._errors import ModelSettingsError
 from ._export import GRAPH_INPUTS, export_onnx
 from ._seeded import ActiveEventNetPlusSeeded, fill_seed
+from ._snapshot import same_weights, weights_snapshot
 
 RUNTIMES = ("auto", "torch", "onnxruntime")
 _CHOICES = "runtime_choices.json"
 _log = logging.getLogger("hybridstereo.runtime")
-_digests: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → SHA-256 of its weights
-_sessions: dict = {}  # graph key → OnnxNetwork, this process
+_digests: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → (its weights' snapshot, SHA-256)
+_sessions: OrderedDict = OrderedDict()  # (graph key, threads) → OnnxNetwork, this process, the 8 most recent
 
 
 def default_runtime() -> str:
@@ -98,13 +100,15 @@ def spinning_openmp() -> str | None:
 
 
 def _weights_digest(net) -> str:
-    if net not in _digests:
+    """SHA-256 (20 hex digits) of ``net``'s class, settings and weights; recomputed when the weights changed."""
+    known = _digests.get(net)
+    if known is None or not same_weights(net, known[0]):
         h = hashlib.sha256(f"{type(net).__name__} {net.settings!r}".encode())
         for name, tensor in sorted(net.state_dict().items()):
             h.update(name.encode())
             h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-        _digests[net] = h.hexdigest()[:20]
-    return _digests[net]
+        _digests[net] = known = (weights_snapshot(net), h.hexdigest()[:20])
+    return known[1]
 
 
 def graph_key(net, height: int, width: int) -> str:
@@ -190,6 +194,9 @@ def onnx_network(net, height: int, width: int) -> OnnxNetwork:
     key = (graph_key(net, height, width), threads)
     if key not in _sessions:
         _sessions[key] = OnnxNetwork(net, height, width, threads)
+        while len(_sessions) > 8:  # e.g. a network evaluated between training steps: one graph per state
+            _sessions.popitem(last=False)
+    _sessions.move_to_end(key)
     return _sessions[key]
 
 

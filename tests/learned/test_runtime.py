@@ -166,3 +166,16 @@ def test_auto_times_the_seeded_network_on_one_new_bin_and_follows_the_record(_ca
     assert record["runtime"] in ("torch", "onnxruntime") and record["torch_ms"] > 0 and record["onnxruntime_ms"] > 0
     assert torch.equal(auto, predict(left, right, model=net, hints=seed, hint_confidence=confidence,
                                      runtime=record["runtime"]))
+
+
+def test_onnxruntime_follows_weights_changed_in_place():
+    torch.manual_seed(4)
+    net = randomise_batchnorm(ActiveEventNet(max_disp=48)).eval()
+    left, right = small_pair(seed=8)
+    before = predict(left, right, model=net, runtime="onnxruntime")
+    with torch.no_grad():  # as a training step between two calls does
+        for p in net.parameters():
+            p.add_(0.2 * p.abs().mean() * torch.randn_like(p))
+    after = predict(left, right, model=net, runtime="onnxruntime")
+    assert (after - predict(left, right, model=net, runtime="torch")).abs().max() < 1e-3
+    assert (after - before).abs().max() > 1e-2
