@@ -61,11 +61,10 @@ def main(argv=None):
     seeds = {t: census(t) for t in times}
 
     def seeded_call(runtime, live=False, **kw):
+        """(untimed preparation or None, timed call); live: the previous label is asked for first."""
         def call(t):
             predict(sim.left, sim.right, model=seeded, times_us=t, window_us=window, runtime=runtime, **kw)
-        if not live:
-            return call
-        return (lambda t: call(t - window)), call  # (untimed: the previous label, timed: this one)
+        return ((lambda t: call(t - window)) if live else None), call
 
     def on_seed(runtime):
         return lambda t: predict(sim.left, sim.right, model=seeded, times_us=t, window_us=window, runtime=runtime,
@@ -79,9 +78,9 @@ def main(argv=None):
         "census_pattern seed (classical_hints)": (None, census),
         "seeded network on that seed, cold, torch": (None, on_seed("torch")),
         "seeded network on that seed, cold, onnxruntime": (None, on_seed("onnxruntime")),
-        "seeded predict, seed included, cold, torch": (None, seeded_call("torch", f_mod=60.0)),
-        "seeded predict, seed included, cold, onnxruntime": (None, seeded_call("onnxruntime", f_mod=60.0)),
-        "seeded predict, seed included, cold, auto": (None, seeded_call("auto", f_mod=60.0)),
+        "seeded predict, seed included, cold, torch": seeded_call("torch", f_mod=60.0),
+        "seeded predict, seed included, cold, onnxruntime": seeded_call("onnxruntime", f_mod=60.0),
+        "seeded predict, seed included, cold, auto": seeded_call("auto", f_mod=60.0),
         "seeded predict, seed included, live, torch": seeded_call("torch", live=True, f_mod=60.0),
         "seeded predict, seed included, live, onnxruntime": seeded_call("onnxruntime", live=True, f_mod=60.0),
         "seeded predict, seed included, live, auto": seeded_call("auto", live=True, f_mod=60.0),

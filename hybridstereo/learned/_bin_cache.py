@@ -8,7 +8,7 @@ of each network's last few bin pairs and computes only the bins it has not seen.
 A bin pair is recognised by exact equality of its input images (a strided fingerprint first, then
 ``torch.equal``), never by its time or a hash, so a different recording cannot reuse them. The cache
 belongs to one network object, one runtime, one precision and one device; a change to the weights (any parameter or
-buffer no longer equal to its snapshot) empties it. Memory is bounded: ``capacity`` entries of one bin
+buffer no longer equal to what :func:`~._snapshot.weights_version` last saw) empties it. Memory is bounded: ``capacity`` entries of one bin
 pair's inputs ``2 × [C, H, W]`` and features ``2 × [32, H'/4, W'/4]`` (346×260, T = 3: 6 entries ≈ 22 MB).
 """
 
@@ -19,7 +19,7 @@ from collections import OrderedDict
 
 import torch
 
-from ._snapshot import same_weights, weights_snapshot
+from ._snapshot import weights_version
 
 _caches: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → {(runtime, precision, device): cache}
 
@@ -42,7 +42,7 @@ class BinFeatureCache:
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
         self._entries: OrderedDict = OrderedDict()  # key → (left, right, features)
-        self._weights: list[torch.Tensor] | None = None
+        self._version: int | None = None  # weights_version of the network the entries were computed with
         self.hits = self.misses = 0
 
     def __len__(self) -> int:
@@ -50,9 +50,10 @@ class BinFeatureCache:
 
     def follow_weights(self, net: torch.nn.Module) -> None:
         """Empty the cache if ``net``'s weights differ from those its entries were computed with."""
-        if not same_weights(net, self._weights):
+        version = weights_version(net)
+        if version != self._version:
             self._entries.clear()
-            self._weights = weights_snapshot(net)
+            self._version = version
 
     def get(self, left: torch.Tensor, right: torch.Tensor):
         """The features stored for the bin pair ``left``, ``right`` ``[C, H, W]``, or None."""

@@ -126,13 +126,13 @@ def _seeded_maps(net, lx, rx, hx, cx, device, runtime: str, precision: str):
                        None if cx is None else _pad_hints(cx[i:i + 1].to(device), num_disp))
     runner = net
     if runtime != "torch":
-        (left, top), (right, _) = pad(lx[:1]), pad(rx[:1])
+        left, right = pad(lx[:1, -1])[0], pad(rx[:1, -1])[0]  # the first label's newest bin pair [1, C, H', W']
         onnx_net = onnx_network(net, *left.shape[-2:])
         if runtime == "auto":  # timed on what a label costs once its older bins are held (a live run, many labels)
             def one_new_bin(runner):
-                fl, fr = runner.encode_bin(left[:, -1], right[:, -1])
+                fl, fr = runner.encode_bin(left, right)
                 held = lambda f: f[:, None].expand(-1, num_bins, -1, -1, -1)  # noqa: E731 — stand-ins of the held bins
-                return runner.decode(held(fl), held(fr), left[:, -1], *seeds(0))
+                return runner.decode(held(fl), held(fr), left, *seeds(0))
 
             runtime = choose_runtime(net, lambda: one_new_bin(net), lambda: one_new_bin(onnx_net), *left.shape[-2:],
                                      timed="one new bin")

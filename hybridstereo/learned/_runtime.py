@@ -39,12 +39,12 @@ from .._cpu import cpu_info
 from ._errors import ModelSettingsError
 from ._export import GRAPH_INPUTS, export_onnx
 from ._seeded import ActiveEventNetPlusSeeded, fill_seed
-from ._snapshot import same_weights, weights_snapshot
+from ._snapshot import weights_version
 
 RUNTIMES = ("auto", "torch", "onnxruntime")
 _CHOICES = "runtime_choices.json"
 _log = logging.getLogger("hybridstereo.runtime")
-_digests: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → (its weights' snapshot, SHA-256)
+_digests: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → (weights_version, SHA-256)
 _sessions: OrderedDict = OrderedDict()  # (graph key, threads) → OnnxNetwork, this process, the 8 most recent
 
 
@@ -101,13 +101,14 @@ def spinning_openmp() -> str | None:
 
 def _weights_digest(net) -> str:
     """SHA-256 (20 hex digits) of ``net``'s class, settings and weights; recomputed when the weights changed."""
+    version = weights_version(net)
     known = _digests.get(net)
-    if known is None or not same_weights(net, known[0]):
+    if known is None or known[0] != version:
         h = hashlib.sha256(f"{type(net).__name__} {net.settings!r}".encode())
         for name, tensor in sorted(net.state_dict().items()):
             h.update(name.encode())
             h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-        _digests[net] = known = (weights_snapshot(net), h.hexdigest()[:20])
+        _digests[net] = known = (version, h.hexdigest()[:20])
     return known[1]
 
 

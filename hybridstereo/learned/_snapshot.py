@@ -1,28 +1,36 @@
-"""A copy of a network's weights, to tell whether they changed since (e.g. a training step in place).
+"""Which state of its weights a network is in, to tell whether they changed (e.g. a training step in place).
 
 What is derived from the weights and kept between calls (the seeded network's bin features, the exported
-ONNX graph's name) is checked against such a copy before it is reused: exact equality of every parameter
-and buffer, about 0.3 ms per million values on one core.
+ONNX graph's name) is stored with the version it was derived from and reused only while
+:func:`weights_version` still returns it. One copy of the weights is kept per network, and each call
+compares against it: exact equality of every parameter and buffer, about 0.3 ms per million values on one core.
 """
 
 from __future__ import annotations
 
+import weakref
+
 import torch
 
-
-def weights_snapshot(net: torch.nn.Module) -> list[torch.Tensor]:
-    """Copies of every parameter and buffer of ``net``, in module order."""
-    return [t.detach().clone() for t in (*net.parameters(), *net.buffers())]
+_states: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # network → (copy of its weights, version)
 
 
-def same_weights(net: torch.nn.Module, snapshot: list[torch.Tensor] | None) -> bool:
-    """Whether ``net``'s parameters and buffers equal ``snapshot`` exactly (False for None)."""
-    if snapshot is None:
-        return False
-    current = [t.detach() for t in (*net.parameters(), *net.buffers())]
-    return len(current) == len(snapshot) and all(
-        a.shape == b.shape and a.dtype == b.dtype and a.device == b.device and torch.equal(a, b)
-        for a, b in zip(current, snapshot))
+def _tensors(net: torch.nn.Module) -> list[torch.Tensor]:
+    return [t.detach() for t in (*net.parameters(), *net.buffers())]
 
 
-__all__ = ["same_weights", "weights_snapshot"]
+def weights_version(net: torch.nn.Module) -> int:
+    """A number that changes whenever ``net``'s parameters or buffers stop equalling those it last saw."""
+    current = _tensors(net)
+    known = _states.get(net)
+    if known is not None:
+        copy, version = known
+        if len(copy) == len(current) and all(a.shape == b.shape and a.dtype == b.dtype and a.device == b.device
+                                             and torch.equal(a, b) for a, b in zip(current, copy)):
+            return version
+    version = 0 if known is None else known[1] + 1
+    _states[net] = ([t.clone() for t in current], version)
+    return version
+
+
+__all__ = ["weights_version"]
